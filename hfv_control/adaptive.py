@@ -1,0 +1,71 @@
+"""MRAC laws for the inertia uncertainty (control.md section 3).
+
+``u = Theta2 u_ndi + Theta1 x``; reference model
+``xm_dot = A0 xm + B0 u_ndi(xm) + dhat``; with ``e1 = xm - x`` and
+``sigma = B0^T P e1``: ``Theta1_dot = sigma x^T R1``, ``Theta2_dot = R2 sigma u_ndi``.
+The sign is + for ``e1 = xm - x``. Projection clamps Theta2 to
+[theta2_min, theta2_max] and each |Theta1_i| to theta1_max.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+
+PAPER_P = np.diag([15.0, 2.0, 0.0])
+
+
+class LawError(ValueError):
+    """A law that cannot be built with the given gains."""
+
+
+def lyapunov_p(am: np.ndarray, q0: float) -> np.ndarray:
+    """``P`` solving ``Am^T P + P Am = -q0 I``; ``Am`` must be Hurwitz."""
+    eig = np.linalg.eigvals(am)
+    if np.max(eig.real) >= 0.0:
+        raise LawError(
+            "the nominal closed loop is not Hurwitz (eigenvalues "
+            + ", ".join(f"{e.real:.3g}" for e in eig)
+            + "): no Lyapunov P exists; choose adaptive.p_source=paper")
+    p = solve_continuous_lyapunov(am.T, -q0 * np.eye(am.shape[0]))
+    return 0.5 * (p + p.T)
+
+
+class MRAC:
+    """Adaptive gains and reference model, batched over runs."""
+
+    def __init__(self, a0: np.ndarray, b0: np.ndarray, h: float, p: np.ndarray, *,
+                 r1, r2: float, theta2_bounds=(0.5, 2.0), theta1_max: float = 1.0):
+        self.a0_t = np.array(a0).T
+        self.b0 = np.array(b0)
+        self.h = h
+        self.p = np.array(p)
+        self.pb = self.p @ self.b0  # sigma = B0^T P e1 = e1 . (P B0) for symmetric P
+        self.r1 = np.asarray(r1, float)
+        self.r2 = float(r2)
+        self.theta2_bounds = theta2_bounds
+        self.theta1_max = theta1_max
+        self.reset(np.zeros(3))
+
+    def reset(self, x0: np.ndarray) -> None:
+        """``xm_0 = x_0``, ``Theta1 = 0``, ``Theta2 = 1``."""
+        self.xm = np.array(np.atleast_2d(x0), dtype=float)
+        n = self.xm.shape[0]
+        self.theta1 = np.zeros((n, 3))
+        self.theta2 = np.ones(n)
+
+    def control(self, x: np.ndarray, u_ndi: np.ndarray) -> np.ndarray:
+        return self.theta2 * u_ndi + (self.theta1 * x).sum(axis=1)
+
+    def lyapunov(self, x: np.ndarray) -> np.ndarray:
+        """The error part ``e1^T P e1`` of the Lyapunov function."""
+        e1 = self.xm - x
+        return np.einsum("ij,jk,ik->i", e1, self.p, e1)
+
+    def update(self, x: np.ndarray, u_ndi: np.ndarray, u_ndi_m: np.ndarray, dhat: np.ndarray) -> None:
+        """Euler step of Theta (then projection) and of the reference model."""
+        sigma = (self.xm - x).dot(self.pb)
+        lo, hi = self.theta2_bounds
+        t1 = self.theta1 + (self.h * sigma)[:, None] * x * self.r1
+        self.theta1 = np.minimum(np.maximum(t1, -self.theta1_max), self.theta1_max)
+        self.theta2 = np.minimum(np.maximum(self.theta2 + (self.h * self.r2) * sigma * u_ndi, lo), hi)
+        self.xm = self.xm + self.h * (self.xm.dot(self.a0_t) + u_ndi_m[:, None] * self.b0 + dhat)

@@ -1,0 +1,104 @@
+"""``hfv-sim``: run one scenario offline (and, from the ROS issue on, through the nodes)."""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from typing import Any, Sequence
+
+import numpy as np
+
+from hfv_plant.schema import ParameterError, parse_assignment
+
+from .adaptive import LawError
+from .config import SCENARIOS, run_parameters
+from .metrics import paper_row
+from .report import channel_table, comparison_table
+
+CSV_HEADER = ("t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="hfv-sim",
+        description="Fly one scenario of the hypersonic-vehicle model with one control law.",
+        epilog="Parameter names for --set are listed in the README (e.g. cascade.w_theta=3, observer.eps=0.02).")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--offline", action="store_true", help="pure numpy simulation (default)")
+    ap.add_argument("--scenario", default="paper_harsh", help=f"one of {', '.join(SCENARIOS)} (default paper_harsh)")
+    ap.add_argument("--law", default=None, help="nominal, adaptive, hybrid (default) or paper_literal")
+    ap.add_argument("--seed", default=None, help="seed of the inertia draw (default 0)")
+    ap.add_argument("--duration", default=None, metavar="S", help="simulated seconds (default 20)")
+    ap.add_argument("--params-file", action="append", default=[], metavar="YAML",
+                    help="ROS 2 parameter file (ros__parameters layout); repeatable")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="sets",
+                    help="override one parameter; repeatable")
+    ap.add_argument("--json", metavar="FILE", help="write the metrics as JSON ('-' for stdout)")
+    ap.add_argument("--csv", metavar="FILE", help="write the time series, one row per control step")
+    return ap
+
+
+def parameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Validated run parameters from the command line (raises ParameterError)."""
+    sets = [parse_assignment(s) for s in args.sets]
+    for flag, name in ((args.seed, "seed"), (args.duration, "duration_s")):
+        if flag is not None:
+            sets.append(parse_assignment(f"{name}={flag}"))
+    return run_parameters(args.scenario, law=args.law, params_files=args.params_file, sets=sets)
+
+
+def result_dict(run, scenario: str) -> dict:
+    p = run.params
+    scored = run.score()
+    return {"scenario": scenario, "law": p["law"], "seed": p["seed"], "iy_ratio": run.iy_ratio,
+            "duration_s": p["duration_s"], "rate_hz": p["control_rate_hz"], **scored}
+
+
+def write_csv(path: str, run) -> None:
+    cols = np.column_stack([run.t, run.x, run.u, run.dhat, run.theta2])
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_HEADER)
+        w.writerows([repr(float(v)) for v in row] for row in cols)
+
+
+def print_report(res: dict, out=sys.stdout) -> None:
+    print(f"scenario {res['scenario']}, law {res['law']}, seed {res['seed']}, "
+          f"Iy/Iy0 = {res['iy_ratio']:.4f}, {res['duration_s']:g} s at {res['rate_hz']:g} Hz", file=out)
+    print(channel_table(res), file=out)
+    print(file=out)
+    print(comparison_table([res]), file=out)
+    if paper_row(res["scenario"], res["law"]) is None:
+        print("(the paper has no row for this scenario and law)", file=out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        params = parameters_from_args(args)
+        from .simulator import simulate
+        run = simulate(params)
+    except (ParameterError, LawError) as e:
+        print(f"hfv-sim: error: {e}", file=sys.stderr)
+        return 2
+    res = result_dict(run, args.scenario)
+    try:
+        if args.csv:
+            write_csv(args.csv, run)
+        if args.json == "-":
+            json.dump(res, sys.stdout, indent=2)
+            print()
+        elif args.json:
+            with open(args.json, "w", encoding="utf-8") as f:
+                json.dump(res, f, indent=2)
+    except OSError as e:
+        print(f"hfv-sim: error: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
+        return 2
+    if args.json != "-":
+        print_report(res)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

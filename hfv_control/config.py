@@ -1,0 +1,62 @@
+"""Where the scenario files live and how a run's parameters are assembled.
+
+Order of precedence (later wins): schema defaults, the scenario's
+``config/<scenario>.yaml``, ``--params-file``, ``--set``.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from hfv_plant.schema import ParameterError, load_params_file
+
+from .parameters import SCHEMA
+
+SCENARIOS = ("paper_harsh", "paper_ideal", "paper_command")
+
+
+def config_dir() -> Path:
+    """The ``config/`` directory: ``$HFV_CONFIG_DIR``, the source tree, or an install's share/."""
+    candidates = []
+    if os.environ.get("HFV_CONFIG_DIR"):
+        candidates.append(Path(os.environ["HFV_CONFIG_DIR"]))
+    candidates.append(Path(__file__).resolve().parent.parent / "config")
+    candidates.append(Path(sys.prefix) / "share" / "hfv_control" / "config")
+    # a colcon install: <prefix>/lib/python3.X/site-packages/hfv_control -> <prefix>/share
+    parents = Path(__file__).resolve().parents
+    if len(parents) > 4:
+        candidates.append(parents[4] / "share" / "hfv_control" / "config")
+    for c in candidates:
+        if (c / "paper_harsh.yaml").is_file():
+            return c
+    raise ParameterError("cannot find the scenario files (config/*.yaml); set HFV_CONFIG_DIR")
+
+
+def scenario_file(scenario: str) -> Path:
+    if scenario not in SCENARIOS:
+        raise ParameterError(f"unknown scenario '{scenario}': allowed one of {', '.join(SCENARIOS)}")
+    return config_dir() / f"{scenario}.yaml"
+
+
+def run_parameters(scenario: str, *, law: str | None = None, params_files: Iterable[str] = (),
+                   sets: Mapping[str, Any] | Iterable[tuple[str, Any]] = ()) -> dict[str, Any]:
+    """Validated parameters of one run; raises :class:`ParameterError` on any bad input."""
+    p = SCHEMA.resolve(load_params_file(str(scenario_file(scenario))))
+    for f in params_files:
+        p = SCHEMA.resolve(load_params_file(f), base=p)
+    if law is not None:
+        p = SCHEMA.resolve({"law": law}, base=p)
+    items = sets.items() if isinstance(sets, Mapping) else sets
+    p = SCHEMA.resolve(dict(items), base=p)
+    check_consistency(p)
+    return p
+
+
+def check_consistency(p: Mapping[str, Any]) -> None:
+    """Cross-parameter rules a single range cannot express."""
+    if p["adaptive.theta2_min"] > p["adaptive.theta2_max"]:
+        raise ParameterError(
+            f"parameter 'adaptive.theta2_min' = {p['adaptive.theta2_min']} is invalid: allowed"
+            f" <= adaptive.theta2_max ({p['adaptive.theta2_max']})")

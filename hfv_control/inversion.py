@@ -1,0 +1,70 @@
+"""Baseline dynamic inversions (control.md section 2).
+
+Both laws are affine in ``(x, r, dhat, delta)``, so each is stored as four
+gain vectors: ``u_ndi = kx.x + kr.r + kd.dhat + kdelta.delta``. They work on
+batches: ``x``, ``dhat``, ``delta`` of shape (N, 3), ``r`` of shape (3,) or
+(N, 3), result (N,). ``r = [alpha_c, q_c, theta_c]``; commands are piecewise
+constant (``r_dot = 0``). ``delta`` is the filtered derivative of ``dhat``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class AffineInversion:
+    """``u_ndi = x.kx + r.kr + dhat.kd + delta.kdelta``."""
+
+    name = "affine"
+
+    def __init__(self, kx, kr, kd, kdelta):
+        self.kx, self.kr, self.kd, self.kdelta = (np.asarray(k, float) for k in (kx, kr, kd, kdelta))
+
+    def u_ndi(self, x, r, dhat, delta):
+        return x.dot(self.kx) + dhat.dot(self.kd) + delta.dot(self.kdelta) + np.dot(r, self.kr)
+
+    def closed_loop_matrix(self, a0: np.ndarray, b0: np.ndarray) -> np.ndarray:
+        """Nominal closed loop ``Am = A0 + B0 kx`` (no disturbance, dhat = 0)."""
+        return a0 + np.outer(b0, self.kx)
+
+
+class Cascade(AffineInversion):
+    """Two-time-scale NDI in theta mode (the default law)::
+
+        q_cmd    = -w_theta (theta - theta_c) - dhat3
+        qdot_cmd = -w_theta (q + dhat3) - dhat3_dot
+        nu       = qdot_cmd - w_q (q - q_cmd)
+        u        = (nu - A0[1] x - dhat2) / B0[1]
+
+    Expanded: ``nu = -(w_theta + w_q) q - w_q w_theta (theta - theta_c)
+    - (w_theta + w_q) dhat3 - dhat3_dot``.
+    """
+
+    name = "cascade"
+
+    def __init__(self, a0: np.ndarray, b0: np.ndarray, *, w_theta: float, w_q: float):
+        if b0[1] == 0.0:
+            raise ValueError("cascade NDI needs B0[1] != 0 (no elevator pitch authority)")
+        wt, wq = w_theta, w_q
+        b1 = b0[1]
+        super().__init__(
+            kx=(np.array([0.0, -(wt + wq), -wq * wt]) - a0[1]) / b1,
+            kr=np.array([0.0, 0.0, wq * wt]) / b1,
+            kd=np.array([0.0, -1.0, -(wt + wq)]) / b1,
+            kdelta=np.array([0.0, 0.0, -1.0]) / b1,
+        )
+        self.w_theta, self.w_q = wt, wq
+
+
+class PaperLiteral(AffineInversion):
+    """Eq. 15 as printed: ``u = B0^+ (v - A0 x - dhat)``, ``v = -K (x - xc)``.
+
+    With one elevator ``B0^+`` projects on B0's direction, so ``K[2]``
+    (w_theta) has no effect and theta is a free integrator of q.
+    """
+
+    name = "paper_literal"
+
+    def __init__(self, a0: np.ndarray, b0: np.ndarray, *, k):
+        bp = np.linalg.pinv(np.asarray(b0, float)[:, None])[0]
+        k = np.asarray(k, float)
+        super().__init__(kx=-(np.diag(k) + a0).T @ bp, kr=k * bp, kd=-bp, kdelta=np.zeros(3))

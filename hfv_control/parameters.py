@@ -1,0 +1,60 @@
+"""The full parameter schema: plant side plus controller, observer and metrics.
+
+These names are used verbatim by ``hfv-sim --set``, the YAML files in
+``config/`` and the ROS nodes' declared parameters.
+"""
+from __future__ import annotations
+
+from hfv_plant.parameters import PLANT_SPECS
+from hfv_plant.schema import ParamSpec, Schema
+
+from .laws import LAWS
+from .observer import FORMS, SWITCHINGS
+
+REFERENCE_SPECS = (
+    ParamSpec("theta_c_deg", "double", 3.27, "deg", "pitch-angle command theta_c", -30.0, 30.0),
+    ParamSpec("alpha_c_deg", "double", 0.0, "deg", "angle-of-attack command alpha_c (paper_literal only; scored)",
+              -30.0, 30.0),
+    ParamSpec("q_c_deg_s", "double", 0.0, "deg/s", "pitch-rate command q_c (paper_literal only; scored)", -100.0, 100.0),
+)
+
+LAW_SPECS = (
+    ParamSpec("law", "string", "hybrid", "", "control law", choices=tuple(LAWS)),
+    ParamSpec("cascade.w_theta", "double", 2.0, "1/s", "outer (theta) loop bandwidth", 0.0, 1.0e3, low_open=True),
+    ParamSpec("cascade.w_q", "double", 20.0, "1/s", "inner (q) loop bandwidth", 0.0, 1.0e4, low_open=True),
+    ParamSpec("cascade.dhat_dot_tau_steps", "double", 2.0, "control periods",
+              "time constant of the filtered derivative of dhat, in periods h", 0.0, 1.0e4),
+    ParamSpec("literal.k", "double_array", (40.0, 0.6, 40.0), "1/s",
+              "paper_literal gains K = diag(w_alpha, w_q, w_theta) of eq. 15", 0.0, 1.0e4, length=3),
+    ParamSpec("adaptive.r1", "double_array", (0.5, 0.5, 0.5), "", "adaptation gains R1 = diag(r1) for Theta1",
+              0.0, 1.0e4, length=3),
+    ParamSpec("adaptive.r2", "double", 20.0, "", "adaptation gain R2 for Theta2", 0.0, 1.0e4),
+    ParamSpec("adaptive.q0", "double", 10.0, "", "Lyapunov weight: Am^T P + P Am = -q0 I", 0.0, 1.0e6, low_open=True),
+    ParamSpec("adaptive.p_source", "string", "auto", "",
+              "lyapunov: solve for P; paper: the paper's P = diag(15, 2, 0); auto: paper for paper_literal"
+              " (its closed loop has a pole at 0, so no Lyapunov P exists), lyapunov otherwise",
+              choices=("auto", "lyapunov", "paper")),
+    ParamSpec("adaptive.theta2_min", "double", 0.5, "", "projection: lower bound of Theta2", 0.0, 1.0),
+    ParamSpec("adaptive.theta2_max", "double", 2.0, "", "projection: upper bound of Theta2", 1.0, 100.0),
+    ParamSpec("adaptive.theta1_max", "double", 1.0, "", "projection: bound of each |Theta1_i|", 0.0, 100.0),
+)
+
+OBSERVER_SPECS = (
+    ParamSpec("observer.phi", "double_array", (2.0, 2.0, 2.0), "rad/s, rad/s^2, rad/s",
+              "switching gains phi per channel (need phi_i > |d_i|)", 0.0, 1.0e4, low_open=True, length=3),
+    ParamSpec("observer.eps", "double", 0.01, "rad", "boundary layer of tanh(s/eps)", 0.0, 10.0, low_open=True),
+    ParamSpec("observer.form", "string", "standard", "",
+              "standard: z_dot = A0 x + B0 u - ups; paper: z_dot = B0 u - ups", choices=FORMS),
+    ParamSpec("observer.switching", "string", "tanh", "", "tanh (smooth) or sign (chatters)", choices=SWITCHINGS),
+)
+
+METRIC_SPECS = (
+    ParamSpec("metrics.band_pct", "double", 2.0, "%", "settling band in % of the step", 0.0, 100.0, low_open=True),
+    ParamSpec("metrics.ess_window_s", "double", 2.0, "s", "steady-state error = max |e| over this final window",
+              0.0, None, low_open=True),
+    ParamSpec("metrics.channels", "string_array", ("theta",), "", "channels the Table-3 summary takes max/min over",
+              choices=("theta", "alpha", "q", "mu")),
+)
+
+CONTROL_SPECS = REFERENCE_SPECS + LAW_SPECS + OBSERVER_SPECS
+SCHEMA = Schema.of(PLANT_SPECS, CONTROL_SPECS, METRIC_SPECS)

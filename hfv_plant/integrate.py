@@ -1,0 +1,48 @@
+"""Fixed-step RK4 with zero-order-hold input (control.md section 5, step 4)."""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+
+def rk4_zoh(f: Callable[[np.ndarray, np.ndarray], np.ndarray], x: np.ndarray, w: np.ndarray,
+            h: float, substeps: int) -> np.ndarray:
+    """Integrate ``xdot = f(x, w)`` over ``h`` in ``substeps`` RK4 steps, ``w`` held."""
+    hs = h / substeps
+    for _ in range(substeps):
+        k1 = f(x, w)
+        k2 = f(x + 0.5 * hs * k1, w)
+        k3 = f(x + 0.5 * hs * k2, w)
+        k4 = f(x + hs * k3, w)
+        x = x + hs / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+class LinearRK4:
+    """RK4 on ``xdot = A x + w`` (``w = B u + d`` held), as two precomputed matrices.
+
+    For a linear system each RK4 step is exactly the map ``x -> Phi x + Gamma w``
+    with ``Phi = I + hA + (hA)^2/2 + (hA)^3/6 + (hA)^4/24`` and
+    ``Gamma = h (I + hA/2 + (hA)^2/6 + (hA)^3/24)``; composing ``substeps`` of
+    them gives the same numbers as :func:`rk4_zoh` to rounding, at a fraction of
+    the cost. Works on batches ``x, w`` of shape (..., 3).
+    """
+
+    def __init__(self, a: np.ndarray, h: float, substeps: int):
+        n = a.shape[0]
+        hs = h / substeps
+        m = hs * a
+        eye = np.eye(n)
+        m2 = m @ m
+        m3 = m2 @ m
+        phi1 = eye + m + m2 / 2.0 + m3 / 6.0 + m3 @ m / 24.0
+        gam1 = hs * (eye + m / 2.0 + m2 / 6.0 + m3 / 24.0)
+        phi, gam = eye, np.zeros((n, n))
+        for _ in range(substeps):
+            phi, gam = phi1 @ phi, phi1 @ gam + gam1
+        self.phi_t = phi.T.copy()
+        self.gamma_t = gam.T.copy()
+
+    def step(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return x.dot(self.phi_t) + w.dot(self.gamma_t)

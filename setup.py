@@ -1,0 +1,32 @@
+from glob import glob
+
+from setuptools import setup
+
+PACKAGE = "hfv_control"
+
+# Every console script is also installed into lib/hfv_control so that
+# `ros2 run hfv_control <name>` finds it on a colcon install.
+CONSOLE_SCRIPTS = [
+    "hfv-sim = hfv_control.cli:main",
+    "sim = hfv_control.cli:main",
+]
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=["hfv_plant", "hfv_control"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
+        ("share/" + PACKAGE + "/launch", glob("launch/*.py")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="hfv_control developers",
+    maintainer_email="hfv-control@example.org",
+    description="Hypersonic-vehicle longitudinal simulator with hybrid adaptive NDI control (ROS 2 Jazzy)",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={"console_scripts": CONSOLE_SCRIPTS},
+)
