@@ -9,6 +9,16 @@ PACKAGE = "hfv_control"
 CONSOLE_SCRIPTS = [
     "hfv-sim = hfv_control.cli:main",
     "sim = hfv_control.cli:main",
+    "hfv-montecarlo = hfv_control.montecarlo:main",
+    "montecarlo = hfv_control.montecarlo:main",
+    "hfv-demo = hfv_control.demo:main",
+    "hfv-score = hfv_control.scorer:main",
+    "scorer = hfv_control.scorer:main",
+    "recorder = hfv_control.recorder_node:main",
+    "plant = hfv_plant.plant_node:main",
+    "disturbance_injector = hfv_plant.disturbance_node:main",
+    "observer = hfv_control.observer_node:main",
+    "controller = hfv_control.controller_node:main",
 ]
 
 setup(

@@ -1,6 +1,7 @@
 # The harsh case with the paper's own command (alpha_c 4 deg, q_c 0, theta_c 3.27 deg),
 # which is not an equilibrium of the model (alpha_dot would be -0.42 rad/s there).
-# The cascade law tracks theta and ignores alpha_c; paper_literal uses it.
+# The cascade law tracks theta and ignores alpha_c; so does paper_literal, whose
+# pseudo-inverse keeps only the q row (alpha_c is still scored in the alpha channel).
 /**:
   ros__parameters:
     theta_c_deg: 3.27

@@ -54,7 +54,7 @@ class MRAC:
         self.theta2 = np.ones(n)
 
     def control(self, x: np.ndarray, u_ndi: np.ndarray) -> np.ndarray:
-        return self.theta2 * u_ndi + (self.theta1 * x).sum(axis=1)
+        return self.theta2 * u_ndi + np.einsum("ij,ij->i", self.theta1, x)
 
     def lyapunov(self, x: np.ndarray) -> np.ndarray:
         """The error part ``e1^T P e1`` of the Lyapunov function."""

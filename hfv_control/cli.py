@@ -26,6 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Parameter names for --set are listed in the README (e.g. cascade.w_theta=3, observer.eps=0.02).")
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--offline", action="store_true", help="pure numpy simulation (default)")
+    mode.add_argument("--ros", action="store_true", help="through the four ROS 2 nodes (lockstep by default)")
+    ap.add_argument("--multiprocess", action="store_true",
+                    help="with --ros: each node in its own process (its installed executable)")
+    ap.add_argument("--timeout", type=float, default=900.0, metavar="S",
+                    help="with --ros: give up after S wall seconds (default 900)")
     ap.add_argument("--scenario", default="paper_harsh", help=f"one of {', '.join(SCENARIOS)} (default paper_harsh)")
     ap.add_argument("--law", default=None, help="nominal, adaptive, hybrid (default) or paper_literal")
     ap.add_argument("--seed", default=None, help="seed of the inertia draw (default 0)")
@@ -63,7 +68,8 @@ def write_csv(path: str, run) -> None:
         w.writerows([repr(float(v)) for v in row] for row in cols)
 
 
-def print_report(res: dict, out=sys.stdout) -> None:
+def print_report(res: dict, out=None) -> None:
+    out = sys.stdout if out is None else out
     print(f"scenario {res['scenario']}, law {res['law']}, seed {res['seed']}, "
           f"Iy/Iy0 = {res['iy_ratio']:.4f}, {res['duration_s']:g} s at {res['rate_hz']:g} Hz", file=out)
     print(channel_table(res), file=out)
@@ -74,14 +80,31 @@ def print_report(res: dict, out=sys.stdout) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if args.multiprocess and not args.ros:
+        ap.error("--multiprocess needs --ros")
     try:
         params = parameters_from_args(args)
-        from .simulator import simulate
-        run = simulate(params)
+        if args.ros:
+            from . import runner
+            try:
+                if args.multiprocess:
+                    run = runner.run_multiprocess(params, timeout_s=args.timeout, progress=True)
+                else:
+                    run = runner.run_in_process(params, timeout_s=args.timeout, progress=True)
+            except runner.RunError as e:
+                print(f"hfv-sim: error: {e}", file=sys.stderr)
+                return 1
+        else:
+            from .simulator import simulate
+            run = simulate(params)
     except (ParameterError, LawError) as e:
         print(f"hfv-sim: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("hfv-sim: interrupted", file=sys.stderr)
+        return 130
     res = result_dict(run, args.scenario)
     try:
         if args.csv:

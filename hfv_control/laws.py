@@ -12,7 +12,14 @@ nominal         cascade         no        no
 adaptive        cascade         yes       no
 hybrid          cascade         yes       yes
 paper_literal   paper_literal   yes       yes
+indi            indi            no        no
+indi_observer   indi            no        yes
 ==============  ==============  ========  ========
+
+The two ``indi`` laws (incremental NDI on the q loop, :mod:`.indi`) also need
+the measured pitch acceleration: their controller is an
+:class:`~hfv_control.indi.IndiController`, built by :func:`make_controller`,
+and :meth:`Law.step` takes ``qdot``.
 """
 from __future__ import annotations
 
@@ -39,6 +46,8 @@ LAWS: dict[str, LawSpec] = {
     "adaptive": LawSpec("cascade", True, False),
     "hybrid": LawSpec("cascade", True, True),
     "paper_literal": LawSpec("paper_literal", True, True),
+    "indi": LawSpec("indi", False, False),
+    "indi_observer": LawSpec("indi", False, True),
 }
 
 
@@ -55,8 +64,13 @@ def reference_from_params(p: Mapping[str, Any]) -> np.ndarray:
 class Controller:
     """Step 2 of the scheme for one law; batched over N runs."""
 
+    #: The classic laws do not use the measured pitch acceleration.
+    needs_qdot = False
+
     def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
         self.spec = LAWS[p["law"]]
+        if self.spec.inversion == "indi":
+            raise ValueError(f"law {p['law']!r} is incremental: build it with make_controller()")
         self.h = period_ns(p["control_rate_hz"]) * 1e-9
         tau = p["cascade.dhat_dot_tau_steps"] * self.h
         self.gain = self.h / (tau + self.h)
@@ -110,6 +124,16 @@ class Controller:
         return self.mrac.theta1, self.mrac.theta2, self.mrac.xm
 
 
+def make_controller(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
+    """The controller of ``p["law"]``: a :class:`Controller`, or for the indi laws an
+    :class:`~hfv_control.indi.IndiController` (same ``reset``/``step``/``adaptation``,
+    plus the measured ``qdot`` in ``step``; ``needs_qdot`` tells which)."""
+    if LAWS[p["law"]].inversion == "indi":
+        from .indi import IndiController
+        return IndiController(p, a0, b0)
+    return Controller(p, a0, b0)
+
+
 def observer_from_params(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray) -> SlidingModeObserver:
     return SlidingModeObserver(a0, b0, period_ns(p["control_rate_hz"]) * 1e-9, phi=p["observer.phi"],
                                eps=p["observer.eps"], form=p["observer.form"],
@@ -120,7 +144,8 @@ class Law:
     """A complete law: observer (if any) and controller, with ``reset`` and ``step``."""
 
     def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
-        self.controller = Controller(p, a0, b0)
+        self.controller = make_controller(p, a0, b0)
+        self.needs_qdot = self.controller.needs_qdot
         self.observer = observer_from_params(p, a0, b0) if self.controller.uses_observer else None
         self.dhat = np.zeros((1, 3))
 
@@ -130,11 +155,18 @@ class Law:
         if self.observer is not None:
             self.observer.reset(x0)
 
-    def step(self, x: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """Steps 1-3 of the scheme: returns ``u_k``; ``self.dhat`` holds ``dhat_k``."""
+    def step(self, x: np.ndarray, r: np.ndarray, qdot: np.ndarray | None = None) -> np.ndarray:
+        """Steps 1-3 of the scheme: returns ``u_k``; ``self.dhat`` holds ``dhat_k``.
+
+        ``qdot`` (N,) is the measured pitch acceleration at ``t_k``, used only by
+        the laws whose ``needs_qdot`` is true (see :mod:`.indi` for its timing).
+        """
         if self.observer is not None:
             self.dhat = self.observer.estimate(x)
-        u = self.controller.step(x, r, self.dhat)
+        if self.needs_qdot:
+            u = self.controller.step(x, r, self.dhat, qdot)
+        else:
+            u = self.controller.step(x, r, self.dhat)
         if self.observer is not None:
             self.observer.update(x, u)
         return u

@@ -40,7 +40,7 @@ def paper_row(scenario: str, law: str) -> dict | None:
 class ChannelMetrics:
     settled: bool | None
     ts_s: float | None
-    ess: float
+    ess: float | None
     ov_pct: float | None
     step: float
 
@@ -55,9 +55,10 @@ def channel_metrics(t: np.ndarray, y: np.ndarray, r: float, *, band_pct: float =
     y = np.asarray(y, float)
     e = y - r
     step = float(r - y[0])
-    ess = float(np.max(np.abs(e[t >= t[-1] - window_s])))
     if not np.all(np.isfinite(y)):
-        return ChannelMetrics(False, None, float("inf"), None, step)
+        # diverged: not settled, no finite error to report (JSON has no Infinity)
+        return ChannelMetrics(False, None, None, None, step)
+    ess = float(np.max(np.abs(e[t >= t[-1] - window_s])))
     if abs(step) <= 1e-12:
         return ChannelMetrics(None, None, ess, None, step)
     outside = np.abs(e) > band_pct / 100.0 * abs(step)
@@ -82,8 +83,8 @@ def summary(channels: Mapping[str, ChannelMetrics], scored: Iterable[str]) -> di
     ms = [channels[c] for c in scored]
     settled = [m.ts_s for m in ms if m.settled]
     all_settled = bool(ms) and len(settled) == len(ms)
-    ess = [m.ess for m in ms]
-    ov = [m.ov_pct for m in ms]
+    ess = [m.ess for m in ms if m.ess is not None]
+    ov = [m.ov_pct for m in ms if m.ov_pct is not None]
     return dict(
         channels=scored,
         all_settled=all_settled,

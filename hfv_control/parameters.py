@@ -48,6 +48,12 @@ OBSERVER_SPECS = (
     ParamSpec("observer.switching", "string", "tanh", "", "tanh (smooth) or sign (chatters)", choices=SWITCHINGS),
 )
 
+INDI_SPECS = (
+    ParamSpec("indi.filter_tau_s", "double", 0.0, "s",
+              "indi laws: time constant of the first-order filter applied to both the measured qdot and the"
+              " previous command (synchronised); 0 = no filter", 0.0, 10.0),
+)
+
 METRIC_SPECS = (
     ParamSpec("metrics.band_pct", "double", 2.0, "%", "settling band in % of the step", 0.0, 100.0, low_open=True),
     ParamSpec("metrics.ess_window_s", "double", 2.0, "s", "steady-state error = max |e| over this final window",
@@ -56,5 +62,5 @@ METRIC_SPECS = (
               choices=("theta", "alpha", "q", "mu")),
 )
 
-CONTROL_SPECS = REFERENCE_SPECS + LAW_SPECS + OBSERVER_SPECS
+CONTROL_SPECS = REFERENCE_SPECS + LAW_SPECS + OBSERVER_SPECS + INDI_SPECS
 SCHEMA = Schema.of(PLANT_SPECS, CONTROL_SPECS, METRIC_SPECS)

@@ -20,7 +20,7 @@ def channel_table(result: Mapping) -> str:
     """One run: a row per channel."""
     lines = [f"{'channel':<8} {'ts':>12} {'ess (rad)':>11} {'ov':>9}"]
     for name, m in result["channels"].items():
-        lines.append(f"{name:<8} {fmt_ts(m['settled'], m['ts_s']):>12} {m['ess']:>11.3e} "
+        lines.append(f"{name:<8} {fmt_ts(m['settled'], m['ts_s']):>12} {fmt_num(m['ess'], '11.3e'):>11} "
                      f"{fmt_num(m['ov_pct'], '8.2f') + (' %' if m['ov_pct'] is not None else ''):>9}")
     return "\n".join(lines)
 

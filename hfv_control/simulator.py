@@ -1,9 +1,18 @@
-"""Offline simulator: one scenario through the discrete scheme of control.md 5."""
+"""Offline simulator: the discrete scheme of control.md 5, batched over runs.
+
+:func:`simulate_batch` flies N runs at once: every control step is one set of
+array operations over all N runs (no Python loop over runs inside a step).
+The runs share every parameter except the per-run ones in :data:`PER_RUN_KEYS`
+(the inertia draw, the modelling error, the disturbance phase and scale), so
+the controller, observer and reference model (which know only the nominal
+model) are shared and only the truth plant is per run: its RK4 matrices are a
+stack (N, 3, 3). :func:`simulate` is the N = 1 case of the same code.
+"""
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -13,6 +22,12 @@ from hfv_plant.model import Plant, aero_from_params, inertia_draw, outputs, vehi
 
 from . import metrics
 from .laws import Law, period_ns, reference_from_params
+
+#: Parameters that may differ between the runs of one batch.
+PER_RUN_KEYS = ("seed", "delta_iy", "delta_mu_deg", "disturbance.phase_rad", "disturbance_scale")
+
+#: What :func:`simulate_batch` can keep: everything, or only the theta history.
+RECORDS = ("full", "theta")
 
 
 def build_plant(p: Mapping[str, Any]) -> Plant:
@@ -62,34 +77,207 @@ class PlantStepper:
         return self.rk4.step(x, u[:, None] * self.b + d)
 
 
-def simulate(p: Mapping[str, Any]) -> Run:
-    """Run the flight described by the validated parameters ``p``."""
-    plant = build_plant(p)
+class BatchPlant:
+    """The N truth plants of a batch: per-run ``A`` (N, 3, 3), ``B`` (N, 3)."""
+
+    def __init__(self, ps: Sequence[Mapping[str, Any]]):
+        self.plants = [build_plant(p) for p in ps]
+        first = self.plants[0]
+        self.vehicle, self.a0, self.b0 = first.vehicle, first.a0, first.b0
+        self.a = np.stack([pl.a for pl in self.plants])
+        self.b = np.stack([pl.b for pl in self.plants])
+        self.a_q = np.ascontiguousarray(self.a[:, 1, :])
+        self.b_q = np.ascontiguousarray(self.b[:, 1])
+        self.iy_ratio = np.array([pl.iy_ratio for pl in self.plants])
+        p = ps[0]
+        self.rk4 = LinearRK4(self.a, period_ns(p["control_rate_hz"]) * 1e-9, p["physics_substeps"])
+
+    def step(self, x: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Step 4 for all runs: ``x_{k+1}`` from ``x_k``, ``u_k``, ``d_k`` (held)."""
+        return self.rk4.step(x, u[:, None] * self.b + d)
+
+    def qdot(self, x: np.ndarray, u_held: np.ndarray, d_held: np.ndarray) -> np.ndarray:
+        """The true pitch acceleration ``A[1] x + B[1] u + d[1]`` of each run (N,).
+
+        Called with ``x_k`` and the input and disturbance held over the last
+        period (``u_{k-1}``, ``d_{k-1}``), it is what a rate sensor measures at
+        ``t_k`` before ``u_k`` is applied: the same quantity as
+        :func:`hfv_plant.model.outputs` ``[..., 4]``.
+        """
+        return np.einsum("ij,ij->i", x, self.a_q) + u_held * self.b_q + d_held[:, 1]
+
+
+class BatchDisturbance:
+    """``d(t)`` of each run: the scenario's profile with per-run phase (N, 3) and scale (N,).
+
+    Same profile as :func:`hfv_plant.disturbance.disturbance_from_params`,
+    evaluated with ``sin(w t + phi) = sin(w t) cos(phi) + cos(w t) sin(phi)`` so
+    that the sines are computed once per step for all runs and each run costs
+    two multiply-adds (equal to the direct formula to rounding; exactly equal
+    when ``phi = 0``)::
+
+        d_n(t) = [t >= start] (s_n bias + sum_j C_nj sin(w_j t) + S_nj cos(w_j t))
+        C_nj = s_n amp_j cos(phi_nj),  S_nj = s_n amp_j sin(phi_nj)
+    """
+
+    def __init__(self, ps: Sequence[Mapping[str, Any]], t: np.ndarray):
+        p = dict(ps[0])
+        self.n = len(ps)
+        self.off = p["disturbance.profile"] == "none" or not p["disturbance.enabled"]
+        self.zero = np.zeros((self.n, 3))
+        if self.off:
+            return
+        p["disturbance_scale"] = 1.0
+        prof = disturbance_from_params(p, phase=np.zeros(3))
+        phase = np.array([q["disturbance.phase_rad"] for q in ps], dtype=float)[:, None, :]  # (N, 1, 3)
+        scale = np.array([q["disturbance_scale"] for q in ps], dtype=float)[:, None, None]
+        amp = scale * prof.amplitude  # (N, K, 3)
+        self.c = amp * np.cos(phase)
+        self.s = amp * np.sin(phase)
+        self.bias = scale[:, 0] * prof.bias  # (N, 3)
+        wt = prof.omega * t[:, None, None]  # (steps + 1, K, 3)
+        self.sin_wt, self.cos_wt = np.sin(wt), np.cos(wt)
+        self.on = t >= prof.start
+        self.k1 = prof.amplitude.shape[0] == 1
+        if self.k1:
+            self.c, self.s = self.c[:, 0], self.s[:, 0]
+            self.sin_wt, self.cos_wt = self.sin_wt[:, 0], self.cos_wt[:, 0]
+
+    def __call__(self, k: int) -> np.ndarray:
+        """``d_k = d(t_k)`` for all runs: (N, 3)."""
+        if self.off or not self.on[k]:
+            return self.zero
+        if self.k1:
+            return self.bias + self.c * self.sin_wt[k] + self.s * self.cos_wt[k]
+        return self.bias + (self.c * self.sin_wt[k]).sum(axis=1) + (self.s * self.cos_wt[k]).sum(axis=1)
+
+
+def check_batch(ps: Sequence[Mapping[str, Any]]) -> None:
+    """Raise ValueError unless the runs differ only in :data:`PER_RUN_KEYS`."""
+    if not ps:
+        raise ValueError("simulate_batch needs at least one run")
+    first = ps[0]
+    shared = [k for k in first if k not in PER_RUN_KEYS]
+    for i, p in enumerate(ps[1:], 1):
+        if p.keys() != first.keys():
+            raise ValueError(f"run {i} has a different parameter set from run 0")
+        diff = [k for k in shared if p[k] != first[k]]
+        if diff:
+            raise ValueError(f"run {i} differs from run 0 in {', '.join(diff)}: only "
+                             f"{', '.join(PER_RUN_KEYS)} may vary within a batch")
+
+
+@dataclass
+class BatchRun:
+    """Time series of N runs; arrays are (steps + 1, N, ...). With
+    ``record='theta'`` only ``theta`` (steps + 1, N) is kept, the rest is None."""
+
+    params: list
+    plant: BatchPlant = field(repr=False)
+    iy_ratio: np.ndarray
+    t: np.ndarray
+    r: np.ndarray
+    theta: np.ndarray
+    x: np.ndarray | None = None
+    u: np.ndarray | None = None
+    d: np.ndarray | None = None
+    dhat: np.ndarray | None = None
+    theta1: np.ndarray | None = None
+    theta2: np.ndarray | None = None
+    xm: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.params)
+
+    def run(self, i: int) -> Run:
+        """Run ``i`` as a :class:`Run` (needs ``record='full'``)."""
+        if self.x is None:
+            raise ValueError("this batch kept only theta (record='theta')")
+        xs, us, ds = self.x[:, i], self.u[:, i], self.d[:, i]
+        plant = self.plant.plants[i]
+        y = outputs(xs, us, ds, plant.a, plant.b, plant.vehicle)
+        return Run(dict(self.params[i]), plant.iy_ratio, self.t, xs, us, ds, self.dhat[:, i],
+                   self.theta1[:, i], self.theta2[:, i], self.xm[:, i], y, self.r)
+
+    def theta_metrics(self, i: int) -> metrics.ChannelMetrics:
+        """Metrics of run ``i``'s theta channel (the same function :meth:`Run.score` uses)."""
+        p = self.params[i]
+        return metrics.channel_metrics(self.t, self.theta[:, i], float(self.r[2]),
+                                       band_pct=p["metrics.band_pct"], window_s=p["metrics.ess_window_s"])
+
+
+def simulate_batch(ps: Sequence[Mapping[str, Any]], *, record: str = "full",
+                   progress: Callable[[int, int], None] | None = None,
+                   progress_every: int = 500) -> BatchRun:
+    """Fly the N runs described by the validated parameters ``ps`` together.
+
+    Args:
+        ps: one parameter dict per run; they may differ only in :data:`PER_RUN_KEYS`.
+        record: ``full`` keeps every series (:meth:`BatchRun.run` rebuilds each
+            run's :class:`Run`); ``theta`` keeps only the theta history (Monte Carlo).
+        progress: called as ``progress(k, steps)`` every ``progress_every`` steps.
+
+    Run ``i`` gives the same numbers as ``simulate(ps[i])`` to rounding.
+    """
+    if record not in RECORDS:
+        raise ValueError(f"record {record!r}: expected one of {RECORDS}")
+    check_batch(ps)
+    p = ps[0]
+    nrun = len(ps)
+    plant = BatchPlant(ps)
     law = Law(p, plant.a0, plant.b0)
-    stepper = PlantStepper(plant, p)
-    dist = disturbance_from_params(p)
     r = reference_from_params(p)
     h_ns = period_ns(p["control_rate_hz"])
     n = step_count(p)
+    full = record == "full"
 
     t = np.arange(n + 1) * h_ns * 1e-9
-    xs = np.empty((n + 1, 3))
-    us = np.empty(n + 1)
-    ds = np.empty((n + 1, 3))
-    dh = np.empty((n + 1, 3))
-    th1 = np.empty((n + 1, 3))
-    th2 = np.empty(n + 1)
-    xm = np.empty((n + 1, 3))
-
-    x = np.array([p["x0"]], dtype=float)
-    law.reset(x)
-    for k in range(n + 1):
-        u = law.step(x, r)
-        d = dist((k * h_ns) * 1e-9)
-        xs[k], us[k], ds[k], dh[k] = x[0], u[0], d, law.dhat[0]
+    dist = BatchDisturbance(ps, t)
+    theta = np.empty((n + 1, nrun))
+    if full:
+        xs = np.empty((n + 1, nrun, 3))
+        us = np.empty((n + 1, nrun))
+        ds = np.empty((n + 1, nrun, 3))
+        dh = np.empty((n + 1, nrun, 3))
+        th1 = np.empty((n + 1, nrun, 3))
+        th2 = np.empty((n + 1, nrun))
+        xm = np.empty((n + 1, nrun, 3))
+    adaptive = getattr(law.controller, "mrac", None) is not None
+    if full and not adaptive:
         a1, a2, am = law.controller.adaptation()
-        th1[k], th2[k], xm[k] = a1[0], a2[0], am[0]
+        th1[:], th2[:], xm[:] = a1, a2, am
+
+    x = np.tile(np.asarray(p["x0"], dtype=float), (nrun, 1))
+    law.reset(x)
+    needs_qdot = law.needs_qdot
+    # Input and disturbance held over the period before t_k (none before t_0).
+    u_held = np.zeros(nrun)
+    d_held = np.zeros((nrun, 3))
+    for k in range(n + 1):
+        d = dist(k)
+        if needs_qdot:
+            u = law.step(x, r, qdot=plant.qdot(x, u_held, d_held))
+        else:
+            u = law.step(x, r)
+        theta[k] = x[:, 2]
+        if full:
+            xs[k], us[k], ds[k], dh[k] = x, u, d, law.dhat
+            if adaptive:
+                a1, a2, am = law.controller.adaptation()
+                th1[k], th2[k], xm[k] = a1, a2, am
         if k < n:
-            x = stepper.step(x, u, d)
-    y = outputs(xs, us, ds, plant.a, plant.b, plant.vehicle)
-    return Run(dict(p), plant.iy_ratio, t, xs, us, ds, dh, th1, th2, xm, y, r)
+            x = plant.step(x, u, d)
+        u_held, d_held = u, d
+        if progress is not None and k % progress_every == 0:
+            progress(k, n)
+    if progress is not None:
+        progress(n, n)
+    out = BatchRun([dict(q) for q in ps], plant, plant.iy_ratio, t, r, theta)
+    if full:
+        out.x, out.u, out.d, out.dhat, out.theta1, out.theta2, out.xm = xs, us, ds, dh, th1, th2, xm
+    return out
+
+
+def simulate(p: Mapping[str, Any]) -> Run:
+    """Run the flight described by the validated parameters ``p`` (a batch of one)."""
+    return simulate_batch([p]).run(0)

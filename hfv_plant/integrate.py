@@ -26,11 +26,14 @@ class LinearRK4:
     with ``Phi = I + hA + (hA)^2/2 + (hA)^3/6 + (hA)^4/24`` and
     ``Gamma = h (I + hA/2 + (hA)^2/6 + (hA)^3/24)``; composing ``substeps`` of
     them gives the same numbers as :func:`rk4_zoh` to rounding, at a fraction of
-    the cost. Works on batches ``x, w`` of shape (..., 3).
+    the cost. Works on batches ``x, w`` of shape (..., 3) sharing one ``A``, or,
+    when ``a`` is a stack (N, 3, 3) of per-run matrices, on ``x, w`` of shape
+    (N, 3) with run ``i`` stepped by its own matrices (one einsum per term).
     """
 
     def __init__(self, a: np.ndarray, h: float, substeps: int):
-        n = a.shape[0]
+        a = np.asarray(a, dtype=float)
+        n = a.shape[-1]
         hs = h / substeps
         m = hs * a
         eye = np.eye(n)
@@ -38,11 +41,16 @@ class LinearRK4:
         m3 = m2 @ m
         phi1 = eye + m + m2 / 2.0 + m3 / 6.0 + m3 @ m / 24.0
         gam1 = hs * (eye + m / 2.0 + m2 / 6.0 + m3 / 24.0)
-        phi, gam = eye, np.zeros((n, n))
+        phi, gam = np.broadcast_to(eye, a.shape), np.zeros(a.shape)
         for _ in range(substeps):
             phi, gam = phi1 @ phi, phi1 @ gam + gam1
-        self.phi_t = phi.T.copy()
-        self.gamma_t = gam.T.copy()
+        self.phi_t = np.ascontiguousarray(np.swapaxes(phi, -1, -2))
+        self.gamma_t = np.ascontiguousarray(np.swapaxes(gam, -1, -2))
+        #: True when ``a`` was a stack (N, n, n): one matrix per run.
+        self.batched = a.ndim == 3
 
     def step(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        if self.batched:
+            return (np.einsum("ni,nij->nj", x, self.phi_t)
+                    + np.einsum("ni,nij->nj", w, self.gamma_t))
         return x.dot(self.phi_t) + w.dot(self.gamma_t)

@@ -22,4 +22,26 @@ RUN_SPECS = (
               -1.0, 1.0, length=3),
 )
 
-PLANT_SPECS = VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + DISTURBANCE_SPECS
+#: Every node: how the loop runs.
+LOOP_SPECS = (
+    ParamSpec("mode", "string", "lockstep", "",
+              "lockstep: the plant waits for every input of a step; realtime: wall-clock steps, inputs held",
+              choices=("lockstep", "realtime")),
+    ParamSpec("step_timeout_s", "double", 5.0, "s", "wall time a lockstep input may be late before it is reported",
+              0.0, 3600.0, low_open=True),
+)
+
+#: The plant node only.
+PLANT_NODE_SPECS = (
+    ParamSpec("lockstep.on_timeout", "string", "end", "",
+              "when an input is later than step_timeout_s: end the run, or hold the last value and go on",
+              choices=("end", "hold")),
+    ParamSpec("lockstep.wait_for", "string_array", ("controller", "disturbance_injector"), "",
+              "nodes whose 'ready' announcement the plant waits for before the first step"),
+    ParamSpec("elevator_limit_deg", "double", 0.0, "deg", "elevator deflection limit |u| (0: off)", 0.0, 90.0),
+    ParamSpec("elevator_rate_limit_deg_s", "double", 0.0, "deg/s", "elevator rate limit (0: off)", 0.0, 1.0e5),
+    ParamSpec("autostart", "bool", True, "", "start the flight as soon as every awaited node is ready"),
+)
+
+PLANT_SPECS = (VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + DISTURBANCE_SPECS + LOOP_SPECS
+               + PLANT_NODE_SPECS)

@@ -9,10 +9,13 @@ parameter, the offending value and what is allowed.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
 import yaml
+
+_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 
 #: Types a parameter can have (the ROS parameter types they map to).
 TYPES = ("double", "integer", "string", "bool", "double_array", "string_array")
@@ -53,7 +56,9 @@ class ParamSpec:
     def allowed(self) -> str:
         """Human-readable allowed range."""
         if self.choices:
-            return "one of " + ", ".join(self.choices)
+            return ("each one of " if self.type == "string_array" else "one of ") + ", ".join(self.choices)
+        if self.type == "string_array":
+            return "a list of strings"
         if self.type == "bool":
             return "true or false"
         if self.type == "string":
@@ -77,8 +82,12 @@ class ParamSpec:
             + (f" [{self.unit}]" if self.unit else ""))
 
     def _number(self, value: Any, integer: bool) -> float | int:
+        if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
+            value = float(value)  # '1e-3': YAML 1.1 reads it as text, ROS (strtod) as a number
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self._fail(value, "wrong type")
+        if isinstance(value, int) and not integer and abs(value) > 1e308:
+            raise self._fail(value, "too large")
         if integer and not isinstance(value, int):
             if not float(value).is_integer():
                 raise self._fail(value, "wrong type")
@@ -185,9 +194,19 @@ class Schema:
 def parse_value(text: str) -> Any:
     """Parse a ``--set`` value with YAML rules (``2``, ``0.5``, ``true``, ``[1, 2, 3]``)."""
     try:
-        return yaml.safe_load(text)
+        value = yaml.safe_load(text)
     except yaml.YAMLError:
         return text
+    return _yaml12_number(value)
+
+
+def _yaml12_number(value: Any) -> Any:
+    """YAML 1.1 reads ``1e-3`` (no dot) as text; ROS and YAML 1.2 read a number."""
+    if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
+        return float(value)
+    if isinstance(value, list):
+        return [_yaml12_number(v) for v in value]
+    return value
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
@@ -206,7 +225,7 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
         if isinstance(v, Mapping):
             out.update(flatten(v, key + "."))
         else:
-            out[key] = v
+            out[key] = _yaml12_number(v)
     return out
 
 

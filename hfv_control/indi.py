@@ -1,0 +1,152 @@
+"""Incremental NDI on the pitch-rate loop (laws ``indi`` and ``indi_observer``).
+
+The outer theta loop and the pitch-acceleration command are those of the
+cascade law (control.md section 2; gains ``cascade.w_theta``, ``cascade.w_q``)::
+
+    q_cmd    = -w_theta (theta - theta_c) - dhat3
+    qdot_cmd = -w_theta (q + dhat3) - dhat3_dot
+    nu       = qdot_cmd - w_q (q - q_cmd)
+
+but the inner loop inverts *increments* around the measured state instead of
+the nominal model (Smeur et al. 2016; Paparazzi ``stabilization_indi``)::
+
+    u_k = u_f,k + (nu_k - qdot_f,k) / B0[1]
+
+``qdot_f`` and ``u_f`` are the measured pitch acceleration and the previous
+command through the *same* first-order filter (time constant
+``indi.filter_tau_s``; 0 = no filter, then ``u_f,k = u_{k-1}`` and
+``qdot_f,k = qdot_meas,k``), so the pair stays synchronised::
+
+    a = h / (tau + h)
+    qdot_f,k = qdot_f,k-1 + a (qdot_meas,k - qdot_f,k-1)
+    u_f,k    = u_f,k-1    + a (u_{k-1}     - u_f,k-1)
+
+Because ``qdot_meas`` already contains ``A x``, the true ``B u`` and the pitch
+disturbance ``d2``, the law needs neither ``A0[1]`` nor ``dhat2``; with
+``B = rho B0`` the increment converges geometrically (factor ``1 - rho`` per
+step) to the exact inversion ``u = (nu - A[1] x - d2) / B[1]`` of the *true*
+plant, so the closed loop does not depend on the inertia. What it cannot see
+is ``d3``, which enters ``theta_dot = q + d3`` directly: ``indi_observer`` adds
+the sliding-mode observer's ``dhat3`` (and its filtered derivative) to the
+outer loop, exactly as the cascade law does; ``dhat1``/``dhat2`` are unused.
+
+Timing (what is causal). At step k the controller knows ``x_k`` and the
+derivative a rate sensor measures at ``t_k`` *before* ``u_k`` is applied::
+
+    qdot_meas,k = A[1] x_k + B[1] u_{k-1} + d2_{k-1}
+
+the plant's true ``qdot`` with the input and the disturbance held over the last
+period (``u_{-1} = 0``, ``d_{-1} = 0``). That is what the plant node publishes
+on ``hfv/outputs`` with ``x_k`` (``hfv_plant.model.outputs(x_k, u_{k-1},
+d_{k-1})[4]``), and what the offline loop computes
+(:meth:`hfv_control.simulator.BatchPlant.qdot`). Using ``u_k`` or ``d_k`` there
+would be an algebraic loop (``u_k`` is being computed) or knowledge of the
+future. ``u_{k-1}`` in the increment is the controller's own previous command,
+i.e. the actuator is assumed to follow it (no saturation, no actuator lag).
+
+On the first step the filter states start at the first samples
+(``qdot_f,0 = qdot_meas,0``, ``u_f,0 = u_{-1} = 0``), as if the vehicle had been
+held at ``x_0`` with ``u = 0`` before ``t_0``.
+
+Everything is batched over N runs: ``x`` (N, 3), ``qdot`` (N,).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+
+from .inversion import AffineInversion, Cascade
+from .laws import LAWS, period_ns
+
+
+class PitchAccelerationCommand(AffineInversion):
+    """``nu`` of the cascade law as an affine map of ``(x, r, dhat, delta)``::
+
+        nu = -(w_theta + w_q) q - w_q w_theta (theta - theta_c)
+             - (w_theta + w_q) dhat3 - dhat3_dot
+    """
+
+    name = "pitch_acceleration_command"
+
+    def __init__(self, *, w_theta: float, w_q: float):
+        wt, wq = w_theta, w_q
+        super().__init__(kx=np.array([0.0, -(wt + wq), -wq * wt]),
+                         kr=np.array([0.0, 0.0, wq * wt]),
+                         kd=np.array([0.0, 0.0, -(wt + wq)]),
+                         kdelta=np.array([0.0, 0.0, -1.0]))
+        self.w_theta, self.w_q = wt, wq
+
+
+class IndiController:
+    """Step 2 of the scheme for the indi laws; the interface of
+    :class:`hfv_control.laws.Controller` plus the measured pitch acceleration::
+
+        ctrl = IndiController(p, a0, b0)       # or laws.make_controller(p, a0, b0)
+        ctrl.reset(x0)
+        u_k = ctrl.step(x_k, r, dhat_k, qdot_meas_k)
+
+    ``dhat_k`` is the observer's estimate (zeros for ``indi``); only its third
+    component is used. See the module docstring for the timing of ``qdot``.
+    """
+
+    needs_qdot = True
+
+    def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
+        self.spec = LAWS[p["law"]]
+        if self.spec.inversion != "indi":
+            raise ValueError(f"law {p['law']!r} is not an indi law")
+        if b0[1] == 0.0:
+            raise ValueError("INDI needs B0[1] != 0 (no elevator pitch authority)")
+        self.h = period_ns(p["control_rate_hz"]) * 1e-9
+        tau = p["cascade.dhat_dot_tau_steps"] * self.h
+        self.gain = self.h / (tau + self.h)
+        tau_f = p["indi.filter_tau_s"]
+        self.filter_tau = tau_f
+        self.filter_gain = self.h / (tau_f + self.h)
+        self.b0q = float(b0[1])
+        self.command = PitchAccelerationCommand(w_theta=p["cascade.w_theta"], w_q=p["cascade.w_q"])
+        # The nominal closed loop INDI reproduces exactly (inner loop ideal): the cascade's.
+        self.am = Cascade(a0, b0, w_theta=p["cascade.w_theta"], w_q=p["cascade.w_q"]).closed_loop_matrix(a0, b0)
+        self.mrac = None
+        self.reset(np.zeros(3))
+
+    @property
+    def uses_observer(self) -> bool:
+        return self.spec.observer
+
+    def reset(self, x0: np.ndarray) -> None:
+        x0 = np.atleast_2d(np.asarray(x0, float))
+        n = x0.shape[0]
+        self.dhat_prev = np.zeros_like(x0)
+        self.delta = np.zeros_like(x0)
+        self.u_prev = np.zeros(n)
+        self.u_f = np.zeros(n)
+        self.qdot_f = np.zeros(n)
+        self.started = False
+        self.nu = np.zeros(n)
+
+    def step(self, x: np.ndarray, r: np.ndarray, dhat: np.ndarray, qdot: np.ndarray | None = None) -> np.ndarray:
+        """``u_k`` from ``x_k``, ``r_k``, ``dhat_k`` (N, 3) and ``qdot_meas,k`` (N,)."""
+        if qdot is None:
+            raise ValueError("the indi laws need the measured pitch acceleration qdot")
+        qdot = np.asarray(qdot, dtype=float).reshape(-1)
+        self.delta = self.delta + self.gain * ((dhat - self.dhat_prev) / self.h - self.delta)
+        self.dhat_prev = dhat
+        if not self.started or self.filter_gain == 1.0:
+            self.qdot_f = qdot
+            self.u_f = self.u_prev
+            self.started = True
+        else:
+            self.qdot_f = self.qdot_f + self.filter_gain * (qdot - self.qdot_f)
+            self.u_f = self.u_f + self.filter_gain * (self.u_prev - self.u_f)
+        self.nu = self.command.u_ndi(x, r, dhat, self.delta)
+        u = self.u_f + (self.nu - self.qdot_f) / self.b0q
+        self.u_prev = u
+        return u
+
+    def adaptation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The neutral ``(Theta1, Theta2, xm)``: the indi laws do not adapt."""
+        n = self.delta.shape[0]
+        return np.zeros((n, 3)), np.ones(n), np.full((n, 3), math.nan)

@@ -1,0 +1,146 @@
+"""Observer node: the sliding-mode disturbance observer on ``hfv/state`` and ``hfv/elevator_cmd``.
+
+Lockstep order per step k (control.md 5): estimate from ``x_k`` (publish
+``dhat_k``), then integrate ``z`` with the applied ``u_k``. Inputs are matched
+by stamp: a state k+1 that arrives before command k waits in a buffer.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+from geometry_msgs.msg import Vector3Stamped
+from sensor_msgs.msg import JointState
+
+from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS, aero_from_params, state_matrices, vehicle_from_params
+from hfv_plant.parameters import RUN_SPECS
+
+from .laws import observer_from_params, period_ns
+from .parameters import OBSERVER_SPECS
+from .ros_support import (NODE_SPECS, QOS_LOOP, TOPIC_ELEVATOR, TOPIC_ESTIMATE, TOPIC_STATE, ParamNode,
+                          ReadyAnnouncer, finite, ns_of, run_node, set_stamp)
+
+RATE_SPECS = tuple(s for s in RUN_SPECS if s.name == "control_rate_hz")
+SPECS = VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + OBSERVER_SPECS + NODE_SPECS
+
+
+def nominal_model(p: Mapping[str, Any]):
+    """``A0, B0``: what the controller and observer know of the vehicle."""
+    return state_matrices(vehicle_from_params(p), aero_from_params(p))
+
+
+class ObserverNode(ParamNode):
+    """Sliding-mode disturbance observer: publishes dhat_k on hfv/disturbance_estimate."""
+
+    def __init__(self, **kwargs):
+        super().__init__("observer", SPECS, **kwargs)
+        self.pub = self.create_publisher(Vector3Stamped, TOPIC_ESTIMATE, QOS_LOOP)
+        self.sub_state = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP)
+        self.sub_cmd = self.create_subscription(JointState, TOPIC_ELEVATOR, self.on_command, QOS_LOOP)
+        self.obs = self.pending
+        self.h_ns = period_ns(self.p["control_rate_hz"])
+        self.states: dict[int, np.ndarray] = {}
+        self.cmds: dict[int, float] = {}
+        self.k_ns = 0
+        self.awaiting_command = False
+        self.x_cur = np.zeros((1, 3))
+        self.dhat = np.zeros((1, 3))
+        self.u_latest = 0.0
+        self.msg = Vector3Stamped()
+        self.ready = ReadyAnnouncer(self, lambda: self.sub_state.get_publisher_count() >= 1
+                                    and self.sub_cmd.get_publisher_count() >= 1
+                                    and self.pub.get_subscription_count() >= 1)
+
+    def check_params(self, p: Mapping[str, Any]) -> None:
+        a0, b0 = nominal_model(p)
+        self.pending = observer_from_params(p, a0, b0)  # raises on bad gains: the set is rejected
+
+    def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
+        self.get_logger().info(f"observer retuned ({', '.join(changed)}): effective from the next step")
+
+    def _swap_pending(self) -> None:
+        if self.pending is not self.obs:
+            self.pending.z, self.pending.ups = self.obs.z, self.obs.ups
+            self.obs = self.pending
+            self.h_ns = period_ns(self.p["control_rate_hz"])
+
+    def on_state(self, msg: Vector3Stamped) -> None:
+        ns = ns_of(msg.header.stamp)
+        v = msg.vector
+        x = np.array([[v.x, v.y, v.z]])
+        if ns == 0:
+            self._swap_pending()
+            self.obs.reset(x)
+            self.k_ns, self.awaiting_command = 0, False
+            self.states.clear()
+            self.cmds = {k: u for k, u in self.cmds.items() if k == 0}
+        if self.p["mode"] == "realtime":
+            self.realtime_step(ns, x)
+            return
+        if ns < self.k_ns or (ns == self.k_ns and self.awaiting_command):
+            self.diag.count("stale_states", f"dropped stale or duplicated state stamped {ns * 1e-9:.6f} s")
+            return
+        self.states[ns] = x
+        self.pump()
+
+    def on_command(self, msg: JointState) -> None:
+        ns = ns_of(msg.header.stamp)
+        u = float(msg.position[0]) if len(msg.position) == 1 else float("nan")
+        if not np.isfinite(u):
+            self.diag.count("rejected_commands", f"rejected elevator command {list(msg.position)!r}"
+                            f" stamped {ns * 1e-9:.6f} s: using the last good one")
+            u = self.u_latest
+        self.u_latest = u
+        if self.p["mode"] == "realtime":
+            return
+        if ns < self.k_ns:
+            self.diag.count("stale_commands", f"dropped stale command stamped {ns * 1e-9:.6f} s")
+            return
+        self.cmds[ns] = u
+        self.pump()
+
+    def pump(self) -> None:
+        while True:
+            ns = self.k_ns
+            if not self.awaiting_command:
+                x = self.states.pop(ns, None)
+                if x is None:
+                    return
+                if ns > 0:
+                    self._swap_pending()
+                if finite(x[0]):
+                    self.x_cur = x
+                    self.dhat = self.obs.estimate(x)
+                else:
+                    self.diag.count("rejected_states", f"rejected non-finite state stamped {ns * 1e-9:.6f} s:"
+                                    " holding the last good estimate")
+                self.publish(ns)
+                self.awaiting_command = True
+            else:
+                if ns not in self.cmds:
+                    return
+                self.obs.update(self.x_cur, np.array([self.cmds.pop(ns)]))
+                self.k_ns = ns + self.h_ns
+                self.awaiting_command = False
+
+    def realtime_step(self, ns: int, x: np.ndarray) -> None:
+        """Realtime: integrate z with the latest command, then estimate from the newest state."""
+        if not finite(x[0]):
+            self.diag.count("rejected_states", f"rejected non-finite state stamped {ns * 1e-9:.6f} s")
+            return
+        if ns > 0:
+            self._swap_pending()
+            self.obs.update(self.x_cur, np.array([self.u_latest]))
+        self.x_cur = x
+        self.dhat = self.obs.estimate(x)
+        self.publish(ns)
+
+    def publish(self, ns: int) -> None:
+        m = self.msg
+        set_stamp(m.header.stamp, ns)
+        m.vector.x, m.vector.y, m.vector.z = self.dhat[0].tolist()
+        self.pub.publish(m)
+
+
+def main(args=None) -> int:
+    return run_node(ObserverNode, args)

@@ -1,0 +1,239 @@
+"""ROS glue shared by the nodes: parameters from the schema, QoS, time, diagnostics.
+
+Nothing numerical lives here; the nodes call the pure core.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import rclpy  # noqa: E402
+from builtin_interfaces.msg import Time  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,  # noqa: E402
+                                ParameterType, SetParametersResult)
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from hfv_plant.parameters import LOOP_SPECS as NODE_SPECS  # noqa: E402,F401 (re-exported for the nodes)
+from hfv_plant.schema import ParameterError, ParamSpec, Schema  # noqa: E402
+
+#: The control loop: reliable (a lost message would stall lockstep for good),
+#: volatile; a few messages of slack for early arrivals across processes.
+QOS_LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+#: Announcements (ready, done): late joiners still get the last one.
+QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Listening to announcements from many publishers: a depth-1 reader would keep
+#: only the newest of several that arrive together and lose the others.
+QOS_LATCHED_LISTEN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+TOPIC_STATE = "hfv/state"
+TOPIC_DISTURBANCE = "hfv/disturbance"
+TOPIC_ESTIMATE = "hfv/disturbance_estimate"
+TOPIC_ELEVATOR = "hfv/elevator_cmd"
+TOPIC_REFERENCE = "hfv/reference"
+TOPIC_OUTPUTS = "hfv/outputs"
+TOPIC_ADAPTATION = "hfv/adaptation"
+TOPIC_READY = "hfv/ready"
+TOPIC_DONE = "hfv/done"
+TOPIC_CLOCK = "clock"
+TOPIC_DIAGNOSTICS = "diagnostics"
+
+
+
+def ns_of(stamp: Time) -> int:
+    """Stamp -> integer nanoseconds (the loop matches on these)."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def set_stamp(stamp: Time, ns: int) -> None:
+    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+
+
+_ROS_TYPE = {
+    "double": ParameterType.PARAMETER_DOUBLE, "integer": ParameterType.PARAMETER_INTEGER,
+    "string": ParameterType.PARAMETER_STRING, "bool": ParameterType.PARAMETER_BOOL,
+    "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY, "string_array": ParameterType.PARAMETER_STRING_ARRAY,
+}
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """What ``ros2 param describe`` shows: description with unit, allowed range."""
+    d = ParameterDescriptor(name=spec.name, type=_ROS_TYPE[spec.type],
+                            description=spec.description + (f" [{spec.unit}]" if spec.unit else ""),
+                            additional_constraints="allowed: " + spec.allowed())
+    # rclpy enforces these ranges itself; only closed two-sided ranges fit the message.
+    if spec.low is not None and spec.high is not None and not (spec.low_open or spec.high_open):
+        if spec.type == "double":
+            d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
+        elif spec.type == "integer":
+            d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+    return d
+
+
+def to_ros_value(spec: ParamSpec, value: Any) -> Any:
+    return list(value) if spec.type.endswith("_array") else value
+
+
+class ParamNode(Node):
+    """A node whose parameters are declared from schema specs and validated live.
+
+    ``self.p`` always holds the current, valid values. A set request is checked
+    spec by spec and then as a whole by :meth:`check_params` (which may build
+    core objects); a failure is rejected with its reason and nothing changes.
+    Accepted changes are handed to :meth:`on_params_changed`.
+    """
+
+    def __init__(self, name: str, specs: Iterable[ParamSpec], **kwargs):
+        kwargs.setdefault("enable_rosout", True)
+        super().__init__(name, **kwargs)
+        self.schema = Schema.of(tuple(specs))
+        self.p: dict[str, Any] = {}
+        for spec in self.schema:
+            param = self.declare_parameter(spec.name, to_ros_value(spec, spec.default), descriptor(spec))
+            try:
+                self.p[spec.name] = spec.validate(param.value)
+            except ParameterError as e:
+                raise ParameterError(f"node {name}: {e}") from None
+        self.check_params(self.p)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.diag = Diagnostics(self)
+
+    def check_params(self, p: Mapping[str, Any]) -> None:
+        """Whole-set validation; raise ParameterError (or ValueError) to reject."""
+
+    def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
+        """Called after an accepted change; takes effect at the next step."""
+
+    def _on_set(self, params: Sequence[Parameter]) -> SetParametersResult:
+        new = dict(self.p)
+        changed = {}
+        for prm in params:
+            if prm.name not in self.schema:
+                continue  # e.g. use_sim_time: rclpy's own parameters
+            try:
+                value = self.schema[prm.name].validate(prm.value)
+            except ParameterError as e:
+                self.diag.count("rejected_parameters", str(e))
+                return SetParametersResult(successful=False, reason=str(e))
+            new[prm.name] = value
+            changed[prm.name] = value
+        try:
+            self.check_params(new)
+        except ValueError as e:
+            self.diag.count("rejected_parameters", str(e))
+            return SetParametersResult(successful=False, reason=str(e))
+        old, self.p = self.p, new
+        if changed:
+            self.on_params_changed(old, changed)
+        return SetParametersResult(successful=True)
+
+
+class Diagnostics:
+    """Counters and last messages of one node, published on ``diagnostics``."""
+
+    def __init__(self, node: Node, period_s: float = 1.0):
+        self.node = node
+        self.counts: dict[str, int] = {}
+        self.values: dict[str, str] = {}
+        self.last: str = ""
+        self.level = DiagnosticStatus.OK
+        self.pub = node.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
+        self.timer = node.create_timer(period_s, self.publish)
+
+    def count(self, key: str, message: str = "", *, level: int = DiagnosticStatus.WARN,
+              log_every: int = 0) -> None:
+        n = self.counts.get(key, 0) + 1
+        self.counts[key] = n
+        if message:
+            self.last = message
+            self.level = max(self.level, level)
+            if n == 1 or (log_every and n % log_every == 0):
+                self.node.get_logger().warning(f"{message} (#{n})" if n > 1 else message)
+
+    def set(self, key: str, value: Any) -> None:
+        self.values[key] = str(value)
+
+    def publish(self) -> None:
+        st = DiagnosticStatus(level=self.level, name=f"hfv_control: {self.node.get_name()}",
+                              hardware_id=self.node.get_fully_qualified_name(),
+                              message=self.last or "ok")
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in {**self.counts, **self.values}.items()]
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        try:
+            self.pub.publish(msg)
+        except Exception:  # noqa: BLE001 - publishing during shutdown
+            pass
+
+
+def finite(values: Iterable[float]) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def make_executor(context=None):
+    """The loop's executor: EventsExecutor (about 7x faster than single-threaded here)."""
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
+    """``main()`` of a node executable: init, spin, clean shutdown on Ctrl-C/SIGTERM."""
+    if args is None:
+        args = sys.argv
+    if any(a in ("-h", "--help") for a in args[1:]) and "--ros-args" not in args:
+        print(f"usage: {os.path.basename(args[0])} [--ros-args -p NAME:=VALUE --params-file FILE ...]\n"
+              f"{factory.__doc__.strip().splitlines()[0] if factory.__doc__ else ''}\n"
+              "Parameters and topics: see the README of hfv_control.")
+        return 0
+    rclpy.init(args=list(args))
+    try:
+        try:
+            node = factory()
+        except (ParameterError, ValueError) as e:
+            print(f"{os.path.basename(args[0])}: error: {e}", file=sys.stderr)
+            return 2
+        ex = make_executor()
+        ex.add_node(node)
+        try:
+            ex.spin_until_future_complete(node.finished) if hasattr(node, "finished") else ex.spin()
+        finally:
+            ex.shutdown()
+            node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+class ReadyAnnouncer:
+    """Announce ``<node name>`` on ``hfv/ready`` once this node's own endpoints match.
+
+    Across processes a node cannot see whether the others' publishers matched
+    it, so each one says so itself (transient local: late joiners hear it).
+    """
+
+    def __init__(self, node: Node, matched: Callable[[], bool], period_s: float = 0.02):
+        from std_msgs.msg import String
+        self.node = node
+        self.matched = matched
+        self.pub = node.create_publisher(String, TOPIC_READY, QOS_LATCHED)
+        self.msg = String(data=node.get_name())
+        self.announced = False
+        self.timer = node.create_timer(period_s, self.poll)
+
+    def poll(self) -> None:
+        if self.matched():
+            self.pub.publish(self.msg)
+            self.announced = True
+            self.timer.cancel()

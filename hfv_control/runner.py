@@ -1,0 +1,342 @@
+"""Run a scenario through the ROS nodes: in one process, or one process per node.
+
+The runner adds a collector node that records every loop topic into arrays,
+so a ROS run returns the same :class:`~hfv_control.simulator.Run` as the
+offline simulator (and, in lockstep, the same numbers).
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+import yaml  # noqa: E402
+from geometry_msgs.msg import Vector3Stamped  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray, String  # noqa: E402
+
+from .laws import LAWS, period_ns  # noqa: E402
+from .ros_support import (QOS_LATCHED, TOPIC_ADAPTATION, TOPIC_DISTURBANCE, TOPIC_DONE, TOPIC_ELEVATOR,  # noqa: E402
+                          TOPIC_ESTIMATE, TOPIC_OUTPUTS, TOPIC_STATE, ReadyAnnouncer, make_executor, ns_of)
+from .simulator import Run, build_plant, step_count  # noqa: E402
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+#: The collector must never lose a message, even when it falls behind.
+QOS_RECORD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+NODE_EXECUTABLES = ("plant", "disturbance_injector", "observer", "controller")
+
+
+class RunError(RuntimeError):
+    """A ROS run that did not complete."""
+
+
+class Collector(Node):
+    """Records the loop topics of one run into preallocated arrays indexed by step."""
+
+    def __init__(self, n_steps: int, h_ns: int, **kwargs):
+        super().__init__("collector", **kwargs)
+        self.h_ns = h_ns
+        n = n_steps + 1
+        self.n = n
+        self.x = np.full((n, 3), np.nan)
+        self.u = np.full(n, np.nan)
+        self.d = np.full((n, 3), np.nan)
+        self.dhat = np.full((n, 3), np.nan)
+        self.adapt = np.full((n, 7), np.nan)
+        self.y = np.full((n, 7), np.nan)
+        self.counts = dict(state=0, cmd=0)
+        self.done: dict | None = None
+        subs = [
+            self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_RECORD),
+            self.create_subscription(JointState, TOPIC_ELEVATOR, self.on_cmd, QOS_RECORD),
+            self.create_subscription(Vector3Stamped, TOPIC_DISTURBANCE, self.on_dist, QOS_RECORD),
+            self.create_subscription(Vector3Stamped, TOPIC_ESTIMATE, self.on_est, QOS_RECORD),
+            self.create_subscription(Float64MultiArray, TOPIC_ADAPTATION, self.on_adapt, QOS_RECORD),
+            self.create_subscription(Float64MultiArray, TOPIC_OUTPUTS, self.on_out, QOS_RECORD),
+        ]
+        self.create_subscription(String, TOPIC_DONE, self.on_done, QOS_LATCHED)
+        self.ready = ReadyAnnouncer(self, lambda: all(s.get_publisher_count() >= 1 for s in subs[:3]))
+
+    def _k(self, ns: int) -> int | None:
+        k = ns // self.h_ns
+        return k if 0 <= k < self.n else None
+
+    def on_state(self, m):
+        k = self._k(ns_of(m.header.stamp))
+        if k is not None:
+            self.x[k] = (m.vector.x, m.vector.y, m.vector.z)
+            self.counts["state"] += 1
+
+    def on_cmd(self, m):
+        k = self._k(ns_of(m.header.stamp))
+        if k is not None and len(m.position) == 1:
+            self.u[k] = m.position[0]
+            self.counts["cmd"] += 1
+
+    def on_dist(self, m):
+        k = self._k(ns_of(m.header.stamp))
+        if k is not None:
+            self.d[k] = (m.vector.x, m.vector.y, m.vector.z)
+
+    def on_est(self, m):
+        k = self._k(ns_of(m.header.stamp))
+        if k is not None:
+            self.dhat[k] = (m.vector.x, m.vector.y, m.vector.z)
+
+    def on_adapt(self, m):
+        k = self._k(int(round(m.data[0] * 1e9)))
+        if k is not None:
+            self.adapt[k] = m.data[1:8]
+
+    def on_out(self, m):
+        k = self._k(int(round(m.data[0] * 1e9)))
+        if k is not None:
+            self.y[k] = m.data[1:8]
+
+    def on_done(self, m):
+        self.done = json.loads(m.data)
+
+    def complete(self) -> bool:
+        return self.done is not None and self.counts["cmd"] >= self.n and self.counts["state"] >= self.n
+
+
+def node_parameters(specs, p: Mapping[str, Any]) -> list[Parameter]:
+    """The run's values for the parameters one node declares."""
+    out = []
+    for s in specs:
+        v = p[s.name]
+        out.append(Parameter(s.name, value=list(v) if isinstance(v, tuple) else v))
+    return out
+
+
+def _progress(collector: Collector, t_end: float, state: dict) -> None:
+    now = time.monotonic()
+    if now - state["last"] < 1.0:
+        return
+    state["last"] = now
+    k = collector.counts["state"]
+    sys.stderr.write(f"\rros run: t = {k * collector.h_ns * 1e-9:6.2f} / {t_end:.2f} s"
+                     + ("" if sys.stderr.isatty() else "\n"))
+    sys.stderr.flush()
+    state["shown"] = True
+
+
+def _result(p: Mapping[str, Any], c: Collector) -> Run:
+    plant = build_plant(p)
+    n = c.n
+    t = np.arange(n) * c.h_ns * 1e-9
+    dhat = c.dhat if LAWS[p["law"]].observer else np.zeros((n, 3))
+    r = np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
+    return Run(dict(p), plant.iy_ratio, t, c.x, c.u, c.d, dhat, c.adapt[:, 0:3], c.adapt[:, 3], c.adapt[:, 4:7],
+               c.y, r)
+
+
+def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float, progress: bool,
+          alive=lambda: True) -> None:
+    deadline = time.monotonic() + timeout_s
+    state = {"last": time.monotonic(), "shown": False}
+    t_end = p["duration_s"]
+    while not collector.complete():
+        executor.spin_once(timeout_sec=0.05)
+        if progress:
+            _progress(collector, t_end, state)
+        if collector.done is not None and collector.done["status"] != "completed":
+            raise RunError(f"the plant ended the run: {collector.done['status']}: {collector.done['reason']}")
+        if not alive():
+            raise RunError("a node process died: " + alive.__doc__ if alive.__doc__ else "a node process died")
+        if time.monotonic() > deadline:
+            raise RunError(f"ROS run timed out after {timeout_s:.0f} s at step {collector.counts['state']}"
+                           f" of {collector.n}")
+    if state["shown"]:
+        sys.stderr.write("\n")
+
+
+def _recorder_factory(p: Mapping[str, Any], bag: str | None, storage: str, scenario: str):
+    if bag is None:
+        return []
+
+    def make(ctx):
+        from .bag import run_info
+        from .recorder_node import Recorder
+        return Recorder(context=ctx, bag_dir=bag, info=run_info(p, scenario), enable_rosout=False,
+                        parameter_overrides=[Parameter("recorder.storage", value=storage)])
+    return [make]
+
+
+def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: bool = False,
+                   extra_nodes=(), bag: str | None = None, storage: str = "mcap", scenario: str = "") -> Run:
+    """All four nodes and the collector in this process, one EventsExecutor."""
+    from hfv_plant import disturbance_node, plant_node
+    from . import controller_node, observer_node
+
+    ctx = Context()
+    rclpy.init(context=ctx, args=[])
+    nodes = []
+    try:
+        extra_nodes = list(extra_nodes) + _recorder_factory(p, bag, storage, scenario)
+        wait_for = list(p.get("lockstep.wait_for", ("controller", "disturbance_injector"))) + ["collector"]
+        if bag is not None:
+            wait_for.append("recorder")
+        plant_p = dict(p, **{"lockstep.wait_for": tuple(wait_for)})
+        kw = dict(context=ctx, enable_rosout=False)
+        nodes = [
+            plant_node.PlantNode(parameter_overrides=node_parameters(plant_node.SPECS, plant_p), **kw),
+            disturbance_node.DisturbanceInjector(parameter_overrides=node_parameters(disturbance_node.SPECS, p), **kw),
+            observer_node.ObserverNode(parameter_overrides=node_parameters(observer_node.SPECS, p), **kw),
+            controller_node.ControllerNode(parameter_overrides=node_parameters(controller_node.SPECS, p), **kw),
+        ]
+        collector = Collector(step_count(p), period_ns(p["control_rate_hz"]), context=ctx)
+        nodes.append(collector)
+        nodes.extend(f(ctx) for f in extra_nodes)
+        ex = make_executor(ctx)
+        for n in nodes:
+            ex.add_node(n)
+        try:
+            _wait(ex, collector, p, timeout_s, progress)
+        finally:
+            ex.shutdown()
+        return _result(p, collector)
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+# --- one process per node -------------------------------------------------------
+
+def find_executable(name: str) -> str:
+    """The installed node executable: next to this interpreter, on PATH, or in <prefix>/lib/hfv_control."""
+    candidates = [Path(sys.executable).parent / name, Path(sys.prefix) / "lib" / "hfv_control" / name]
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            candidates.append(Path(prefix) / "lib" / "hfv_control" / name)
+    for c in candidates:
+        if c.is_file() and os.access(c, os.X_OK):
+            return str(c)
+    found = shutil.which(name)
+    if found:
+        return found
+    raise RunError(f"cannot find the node executable '{name}' (is hfv_control installed?)")
+
+
+def params_yaml(p: Mapping[str, Any]) -> dict:
+    """Flat parameters as a ROS parameter file for every node (``/**``)."""
+    tree: dict = {}
+    for name, v in p.items():
+        node = tree
+        *parents, leaf = name.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = list(v) if isinstance(v, tuple) else v
+    return {"/**": {"ros__parameters": tree}}
+
+
+def _die_with_parent() -> None:
+    """Child processes get SIGTERM if the runner dies (even by SIGKILL)."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class NodeProcesses:
+    """Start the node executables; stop them all, whatever happens."""
+
+    def __init__(self, p: Mapping[str, Any], params_file: str, log_dir: str, extra_wait: Sequence[str] = ()):
+        self.procs: dict[str, subprocess.Popen] = {}
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+        wait_for = list(p.get("lockstep.wait_for", ("controller", "disturbance_injector"))) + ["collector"]
+        wait_for += list(extra_wait)
+        for name in NODE_EXECUTABLES:
+            cmd = [find_executable(name), "--ros-args", "--params-file", params_file]
+            if name == "plant":
+                cmd += ["-p", "lockstep.wait_for:=[" + ",".join(wait_for) + "]"]
+            log = open(Path(log_dir) / f"{name}.log", "wb")
+            self.procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                                stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent,
+                                                start_new_session=True)
+            log.close()
+        self.log_dir = log_dir
+
+    def dead(self) -> list[str]:
+        return [n for n, pr in self.procs.items() if pr.poll() is not None]
+
+    def stop(self, grace_s: float = 5.0) -> None:
+        for pr in self.procs.values():
+            if pr.poll() is None:
+                try:
+                    os.killpg(pr.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + grace_s
+        for pr in self.procs.values():
+            try:
+                pr.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(pr.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                pr.wait(timeout=5)
+
+    def log_tail(self, name: str, lines: int = 5) -> str:
+        try:
+            text = (Path(self.log_dir) / f"{name}.log").read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(text[-lines:])
+
+
+def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: bool = False,
+                     bag: str | None = None, storage: str = "mcap", scenario: str = "") -> Run:
+    """Each node in its own process (its installed executable); the collector here."""
+    with tempfile.TemporaryDirectory(prefix="hfv-run-") as tmp:
+        pf = Path(tmp) / "params.yaml"
+        pf.write_text(yaml.safe_dump(params_yaml(p), sort_keys=False))
+        ctx = Context()
+        rclpy.init(context=ctx, args=[])
+        procs = None
+        local = []
+        try:
+            collector = Collector(step_count(p), period_ns(p["control_rate_hz"]), context=ctx)
+            local = [collector] + [f(ctx) for f in _recorder_factory(p, bag, storage, scenario)]
+            procs = NodeProcesses(p, str(pf), tmp, extra_wait=["recorder"] if bag is not None else [])
+            ex = make_executor(ctx)
+            for n in local:
+                ex.add_node(n)
+
+            def alive() -> bool:
+                dead = procs.dead()
+                if dead and collector.done is None:
+                    raise RunError(f"node process '{dead[0]}' exited early: {procs.log_tail(dead[0])}")
+                return True
+            try:
+                _wait(ex, collector, p, timeout_s, progress, alive)
+            finally:
+                ex.shutdown()
+            return _result(p, collector)
+        finally:
+            if procs is not None:
+                procs.stop()
+            for n in local:
+                n.destroy_node()
+            rclpy.try_shutdown(context=ctx)

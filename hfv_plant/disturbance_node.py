@@ -1,0 +1,41 @@
+"""Disturbance injector: answers each state ``x_k`` with ``d(t_k)`` on ``hfv/disturbance``."""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from geometry_msgs.msg import Vector3Stamped
+
+from hfv_control.ros_support import (NODE_SPECS, QOS_LATCHED, QOS_LOOP, TOPIC_DISTURBANCE, TOPIC_READY,
+                                     TOPIC_STATE, ParamNode, ReadyAnnouncer, ns_of, run_node)
+from hfv_plant.disturbance import DISTURBANCE_SPECS, disturbance_from_params
+
+SPECS = DISTURBANCE_SPECS + NODE_SPECS
+
+
+class DisturbanceInjector(ParamNode):
+    """Publishes the true disturbance d(t_k) for every step; profile, amplitudes, scale all live."""
+
+    def __init__(self, **kwargs):
+        super().__init__("disturbance_injector", SPECS, **kwargs)
+        self.pub = self.create_publisher(Vector3Stamped, TOPIC_DISTURBANCE, QOS_LOOP)
+        self.sub = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP)
+        self.profile = disturbance_from_params(self.p)
+        self.msg = Vector3Stamped()
+        self.ready = ReadyAnnouncer(self, lambda: self.sub.get_publisher_count() >= 1
+                                    and self.pub.get_subscription_count() >= 1)
+
+    def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
+        self.profile = disturbance_from_params(self.p)
+        self.get_logger().info(f"disturbance changed ({', '.join(changed)})")
+
+    def on_state(self, msg: Vector3Stamped) -> None:
+        ns = ns_of(msg.header.stamp)
+        d = self.profile(ns * 1e-9)
+        out = self.msg
+        out.header.stamp = msg.header.stamp
+        out.vector.x, out.vector.y, out.vector.z = d.tolist()
+        self.pub.publish(out)
+
+
+def main(args=None) -> int:
+    return run_node(DisturbanceInjector, args)

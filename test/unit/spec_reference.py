@@ -1,0 +1,171 @@
+"""Second, independent implementations of control.md, written from the spec only.
+
+Nothing here imports the code under test except to read the *validated
+parameter dict* (a plain mapping of numbers). The tests compare the core
+against these straightforward, unvectorised versions.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+K57 = 57.3  # the paper's explicit degree factor (control.md section 1)
+
+
+def spec_derivatives(p, iy=None):
+    """Eqs. 5-10 of control.md section 1 from the flat parameter dict ``p``."""
+    m, iy0 = p["vehicle.mass_kg"], p["vehicle.iy0_kg_m2"]
+    iy = iy0 if iy is None else iy
+    s, b, rho, v = p["vehicle.wing_area_m2"], p["vehicle.span_m"], p["vehicle.rho_kg_m3"], p["vehicle.speed_m_s"]
+    p0, a0 = p["vehicle.thrust_p0"], math.radians(p["vehicle.alpha0_deg"])
+    qbar = 0.5 * rho * v * v
+    return dict(
+        y_a=(p0 * math.cos(a0) / K57 + K57 * p["aero.cz_a"] * qbar * s) / (m * v),
+        y_de=K57 * p["aero.cz_de"] * qbar * s / (m * v),
+        mz_a=K57 * p["aero.cm_a"] * qbar * s * b / iy,
+        mz_de=K57 * p["aero.cm_de"] * qbar * s * b / iy,
+        mz_ad=p["aero.cm_ad"] * 0.5 * rho * v * s * b * b / iy,
+        mz_q=p["aero.cm_q"] * 0.5 * rho * v * s * b * b / iy,
+    )
+
+
+def spec_ab(p, mu_rad, iy=None):
+    """A(mu*, Iy), B(Iy) element by element as printed in control.md section 1."""
+    d = spec_derivatives(p, iy)
+    gs = p["vehicle.gravity_m_s2"] / p["vehicle.speed_m_s"] * math.sin(mu_rad)
+    a = np.zeros((3, 3))
+    a[0, 0] = -d["y_a"] + gs
+    a[0, 1] = 1.0
+    a[0, 2] = -gs
+    a[1, 0] = d["mz_a"] - d["mz_ad"] * (d["y_a"] - gs)
+    a[1, 1] = d["mz_q"] + d["mz_ad"]
+    a[1, 2] = -d["mz_ad"] * gs
+    a[2, 1] = 1.0
+    bb = np.array([-d["y_de"], d["mz_de"] - d["mz_ad"] * d["y_de"], 0.0])
+    return a, bb
+
+
+def rk4(f, x, hs, n):
+    for _ in range(n):
+        k1 = f(x)
+        k2 = f(x + 0.5 * hs * k1)
+        k3 = f(x + 0.5 * hs * k2)
+        k4 = f(x + hs * k3)
+        x = x + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def lyapunov_kron(am, q0):
+    """Solve Am^T P + P Am = -q0 I by the Kronecker (vec) form, not scipy's solver."""
+    n = am.shape[0]
+    eye = np.eye(n)
+    # vec(Am^T P) = (I kron Am^T) vec P ; vec(P Am) = (Am^T kron I) vec P  (column-major vec)
+    lhs = np.kron(eye, am.T) + np.kron(am.T, eye)
+    vec_p = np.linalg.solve(lhs, (-q0 * eye).reshape(-1, order="F"))
+    return vec_p.reshape(n, n, order="F")
+
+
+def cascade_u(x, r, dhat, delta, a0, b0, wt, wq, thetac_dot=0.0):
+    """control.md section 2, line by line (theta mode)."""
+    alpha, q, theta = x
+    q_cmd = thetac_dot - wt * (theta - r[2]) - dhat[2]
+    qdot_cmd = -wt * (q + dhat[2] - thetac_dot) - delta[2]
+    nu = qdot_cmd - wq * (q - q_cmd)
+    return (nu - a0[1] @ x - dhat[1]) / b0[1]
+
+
+def literal_u(x, r, dhat, a0, b0, k):
+    """Eq. 15: u = B0^+ (v - A0 x - dhat), v = -K (x - xc) (commands constant)."""
+    b0p = b0 / (b0 @ b0)  # pseudo-inverse of a single column
+    v = -np.asarray(k) * (x - r)
+    return b0p @ (v - a0 @ x - dhat)
+
+
+def paper_disturbance(t, scale=1.0):
+    return scale * np.array([0.05 * math.sin(0.1 * t), 0.1 * math.sin(t), 0.1 * math.sin(10.0 * t)])
+
+
+def reference_run(p, n_steps):
+    """control.md section 5 literally, one run, for the laws of the spec.
+
+    Supports disturbance.profile paper/none (no phases), both observer forms, tanh.
+    Returns dict of arrays x (n+1,3), u, dhat, theta1, theta2, xm. Row k holds x_k,
+    u_k, dhat_k and the adaptive state *after* step k's update (Theta_{k+1},
+    xm_{k+1}), which is the convention of the core's time series.
+    """
+    law = p["law"]
+    inversion = "paper_literal" if law == "paper_literal" else "cascade"
+    adaptive = law in ("adaptive", "hybrid", "paper_literal")
+    observer = law in ("hybrid", "paper_literal")
+    r_ = np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
+    rng_r = np.random.default_rng(p["seed"]).random()
+    iy = p["vehicle.iy0_kg_m2"] * (1 + p["delta_iy"] * (2 * rng_r - 1))
+    mu_ide = math.radians(p["vehicle.mu_ide_deg"])
+    a, b = spec_ab(p, mu_ide + math.radians(p["delta_mu_deg"]), iy)
+    a0, b0 = spec_ab(p, mu_ide)
+    h_ns = int(round(1e9 / p["control_rate_hz"]))
+    h = h_ns * 1e-9
+    tau = p["cascade.dhat_dot_tau_steps"] * h
+    wt, wq = p["cascade.w_theta"], p["cascade.w_q"]
+    k = p["literal.k"]
+    phi, eps, form = np.array(p["observer.phi"]), p["observer.eps"], p["observer.form"]
+    r1, r2 = np.array(p["adaptive.r1"]), p["adaptive.r2"]
+    if inversion == "cascade":
+        def u_ndi(xx, dh, de):
+            return cascade_u(xx, r_, dh, de, a0, b0, wt, wq)
+        # nominal closed loop: A0 + B0 * d u_ndi / dx
+        am = a0 + np.outer(b0, [(u_ndi(e, np.zeros(3), np.zeros(3)) - u_ndi(np.zeros(3), np.zeros(3), np.zeros(3)))
+                                for e in np.eye(3)])
+    else:
+        def u_ndi(xx, dh, de):
+            return literal_u(xx, r_, dh, a0, b0, k)
+        am = None
+    source = p["adaptive.p_source"]
+    if source == "auto":
+        source = "paper" if inversion == "paper_literal" else "lyapunov"
+    pm = np.diag([15.0, 2.0, 0.0]) if source == "paper" else (lyapunov_kron(am, p["adaptive.q0"]) if adaptive else None)
+    profile = p["disturbance.profile"]
+    scale = p["disturbance_scale"] if (profile == "paper" and p["disturbance.enabled"]) else 0.0
+
+    x = np.array(p["x0"], float)
+    z = x.copy()
+    xm = x.copy()
+    th1, th2 = np.zeros(3), 1.0
+    dhat_prev, delta = np.zeros(3), np.zeros(3)
+    out = {key: [] for key in ("x", "u", "dhat", "theta1", "theta2", "xm")}
+    for kk in range(n_steps + 1):
+        t = kk * h_ns * 1e-9
+        if observer:
+            s = x - z
+            ups = -phi * np.tanh(s / eps)
+            dhat = -ups if form == "standard" else -(ups + a0 @ x)
+        else:
+            dhat = np.zeros(3)
+        delta = delta + (h / (tau + h)) * ((dhat - dhat_prev) / h - delta)
+        dhat_prev = dhat
+        un = u_ndi(x, dhat, delta)
+        if adaptive:
+            u = th2 * un + th1 @ x
+            e1 = xm - x
+            sigma = b0 @ pm @ e1
+            th1 = np.clip(th1 + h * sigma * x * r1, -p["adaptive.theta1_max"], p["adaptive.theta1_max"])
+            th2 = min(max(th2 + h * r2 * sigma * un, p["adaptive.theta2_min"]), p["adaptive.theta2_max"])
+            xm_next = xm + h * (a0 @ xm + b0 * u_ndi(xm, dhat, delta) + dhat)
+        else:
+            u = un
+            xm_next = xm
+        out["x"].append(x)
+        out["u"].append(u)
+        out["dhat"].append(dhat)
+        out["theta1"].append(th1)
+        out["theta2"].append(th2)
+        out["xm"].append(xm_next)
+        xm = xm_next
+        if observer:
+            zdot = b0 * u - ups + (a0 @ x if form == "standard" else 0.0)
+            z = z + h * zdot
+        d = paper_disturbance(t, scale)
+        n_sub = p["physics_substeps"]
+        x = rk4(lambda xx: a @ xx + b * u + d, x, h / n_sub, n_sub)
+    return {key: np.array(v) for key, v in out.items()}

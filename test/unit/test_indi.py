@@ -1,0 +1,151 @@
+"""Incremental NDI laws ``indi`` and ``indi_observer`` (hfv_control/indi.py, issue 5)."""
+import numpy as np
+import pytest
+
+from hfv_control import cli
+from hfv_control.config import run_parameters
+from hfv_control.indi import IndiController
+from hfv_control.laws import LAWS, Controller, Law, make_controller, reference_from_params
+from hfv_control.parameters import SCHEMA
+from hfv_control.simulator import BatchPlant, simulate, simulate_batch
+from hfv_plant.model import outputs
+from hfv_plant.schema import ParameterError
+
+HARSH_TS_S, HARSH_ESS, HARSH_OV_PCT = 3.0, 1.5e-3, 3.0  # control.md section 6
+
+
+def ratio_run(base, ratio):
+    """Parameters whose inertia draw gives exactly Iy/Iy0 = ratio (a seed with the right sign of 2r - 1)."""
+    if ratio == 1.0:
+        return SCHEMA.resolve({"seed": 0, "delta_iy": 0.0}, base=base)
+    for seed in range(100):
+        x = 2.0 * np.random.default_rng(seed).random() - 1.0
+        if abs(x) > 0.3 and np.sign(x) == np.sign(ratio - 1.0):
+            return SCHEMA.resolve({"seed": seed, "delta_iy": abs(ratio - 1.0) / abs(x)}, base=base)
+    raise AssertionError("no seed found")
+
+
+def theta_metrics(ps):
+    b = simulate_batch(ps, record="theta")
+    return b, [b.theta_metrics(i) for i in range(len(ps))]
+
+
+def test_laws_registered():
+    assert LAWS["indi"].inversion == "indi" and not LAWS["indi"].observer and not LAWS["indi"].adaptive
+    assert LAWS["indi_observer"].inversion == "indi" and LAWS["indi_observer"].observer
+    assert "indi" in SCHEMA["law"].choices and "indi_observer" in SCHEMA["law"].choices
+    assert SCHEMA["indi.filter_tau_s"].default == 0.0
+    with pytest.raises(ParameterError):
+        run_parameters("paper_ideal", law="indi", sets={"indi.filter_tau_s": -1.0})
+
+
+def test_make_controller_and_controller_guard():
+    p = run_parameters("paper_ideal", law="indi")
+    plant = BatchPlant([p])
+    ctrl = make_controller(p, plant.a0, plant.b0)
+    assert isinstance(ctrl, IndiController) and ctrl.needs_qdot and not ctrl.uses_observer
+    assert not make_controller(run_parameters("paper_ideal", law="hybrid"), plant.a0, plant.b0).needs_qdot
+    with pytest.raises(ValueError, match="make_controller"):
+        Controller(p, plant.a0, plant.b0)
+    law = Law(p, plant.a0, plant.b0)
+    law.reset(np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="qdot"):
+        law.step(np.zeros((1, 3)), reference_from_params(p))
+
+
+def test_increment_formula_and_filter():
+    """u_k = u_f + (nu - qdot_f)/B0[1]; without filter u_f = u_{k-1}, qdot_f = qdot_meas; the filter
+    runs the same first-order lag on both."""
+    p = run_parameters("paper_ideal", law="indi", sets={"indi.filter_tau_s": 0.0})
+    plant = BatchPlant([p])
+    b1 = plant.b0[1]
+    r = reference_from_params(p)
+    c = IndiController(p, plant.a0, plant.b0)
+    c.reset(np.zeros((2, 3)))
+    x = np.array([[0.01, 0.02, 0.03], [0.0, -0.01, 0.05]])
+    dhat = np.zeros((2, 3))
+    u0 = c.step(x, r, dhat, np.array([0.3, -0.2]))
+    np.testing.assert_allclose(u0, (c.nu - np.array([0.3, -0.2])) / b1, rtol=0, atol=1e-15)
+    u1 = c.step(x, r, dhat, np.array([0.1, 0.4]))
+    np.testing.assert_allclose(u1, u0 + (c.nu - np.array([0.1, 0.4])) / b1, rtol=0, atol=1e-15)
+
+    tau = 0.004
+    pf = run_parameters("paper_ideal", law="indi", sets={"indi.filter_tau_s": tau})
+    cf = IndiController(pf, plant.a0, plant.b0)
+    cf.reset(np.zeros((1, 3)))
+    a = cf.h / (tau + cf.h)
+    q0, q1 = np.array([0.3]), np.array([0.1])
+    ua = cf.step(x[:1], r, dhat[:1], q0)  # first step: filter states start at the samples
+    np.testing.assert_allclose(ua, (cf.nu - q0) / b1, atol=1e-15)
+    ub = cf.step(x[:1], r, dhat[:1], q1)
+    qf = q0 + a * (q1 - q0)
+    uf = 0.0 + a * (ua - 0.0)
+    np.testing.assert_allclose(ub, uf + (cf.nu - qf) / b1, atol=1e-15)
+
+
+def test_offline_qdot_is_the_causal_measurement(monkeypatch):
+    """The qdot the offline loop feeds the law at step k is outputs(x_k, u_{k-1}, d_{k-1})[qdot]."""
+    p = run_parameters("paper_harsh", law="indi", sets={"duration_s": 0.05, "seed": 3,
+                                                        "disturbance.phase_rad": [0.5, 1.0, 1.5]})
+    run = simulate(p)
+    seen = []
+    orig = IndiController.step
+
+    def spy(self, x, r, dhat, qdot=None):
+        seen.append(np.array(qdot))
+        return orig(self, x, r, dhat, qdot)
+
+    monkeypatch.setattr(IndiController, "step", spy)
+    simulate(p)
+    seen = np.concatenate(seen)
+    plant = BatchPlant([p]).plants[0]
+    u_held = np.concatenate([[0.0], run.u[:-1]])
+    d_held = np.vstack([np.zeros(3), run.d[:-1]])
+    expect = outputs(run.x, u_held, d_held, plant.a, plant.b, plant.vehicle)[:, 4]
+    np.testing.assert_allclose(seen, expect, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("law", ["indi", "indi_observer"])
+def test_ideal_settling_independent_of_inertia(law):
+    """Ideal model, Iy/Iy0 = 0.8, 1.0, 1.2: theta ts within 5 % of each other (and tighter than nominal's)."""
+    base = run_parameters("paper_ideal", law=law, sets={"duration_s": 6.0})
+    ps = [ratio_run(base, q) for q in (0.8, 1.0, 1.2)]
+    b, ms = theta_metrics(ps)
+    np.testing.assert_allclose(b.iy_ratio, [0.8, 1.0, 1.2], rtol=0, atol=1e-12)
+    ts = np.array([m.ts_s for m in ms])
+    assert all(m.settled for m in ms)
+    assert ts.max() <= 1.05 * ts.min(), ts
+    assert ts.max() <= 2.1 and max(m.ov_pct for m in ms) <= 0.5
+    nb = run_parameters("paper_ideal", law="nominal", sets={"duration_s": 6.0})
+    _, nm = theta_metrics([ratio_run(nb, q) for q in (0.8, 1.0, 1.2)])
+    nts = np.array([m.ts_s for m in nm])
+    assert ts.max() - ts.min() < nts.max() - nts.min()
+
+
+def test_pitch_disturbance_rejected():
+    """d = [0, 0.1 sin t, 0] only (inertia and mu errors of paper_harsh kept): theta ess <= 1.5e-3 rad."""
+    base = run_parameters("paper_harsh", law="indi", sets={
+        "duration_s": 10.0, "disturbance.profile": "custom", "disturbance.amplitude": [0.0, 0.1, 0.0],
+        "disturbance.frequency_rad_s": [0.0, 1.0, 0.0]})
+    ps = [SCHEMA.resolve({"seed": s}, base=base) for s in range(6)]
+    _, ms = theta_metrics(ps)
+    assert all(m.settled for m in ms)
+    assert max(m.ess for m in ms) <= 1.5e-3
+
+
+def test_indi_observer_meets_harsh_margins_and_plain_indi_cannot_see_d3():
+    seeds = range(10)
+    res = {}
+    for law in ("indi_observer", "indi"):
+        base = run_parameters("paper_harsh", law=law)
+        res[law] = theta_metrics([SCHEMA.resolve({"seed": s}, base=base) for s in seeds])[1]
+    for m in res["indi_observer"]:
+        assert m.settled and m.ts_s <= HARSH_TS_S and m.ess <= HARSH_ESS and m.ov_pct <= HARSH_OV_PCT, m
+    # d3 enters theta_dot directly: the inner-loop INDI alone leaves a theta error the observer removes
+    assert min(m.ess for m in res["indi"]) > 5 * max(m.ess for m in res["indi_observer"])
+
+
+def test_hfv_sim_runs_indi(capsys):
+    assert cli.main(["--law", "indi_observer", "--duration", "3", "--json", "-"]) == 0
+    out = capsys.readouterr().out
+    assert '"law": "indi_observer"' in out

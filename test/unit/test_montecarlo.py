@@ -1,0 +1,214 @@
+"""hfv-montecarlo: the vectorised campaign core, its draws, determinism and backends (issue 5)."""
+import io
+import json
+import math
+import shlex
+
+import numpy as np
+import pytest
+
+from hfv_control import cli, montecarlo
+from hfv_control.montecarlo import Campaign, Progress, run_campaign
+from hfv_control.parameters import SCHEMA
+from hfv_control.simulator import BatchPlant, PER_RUN_KEYS, build_plant, simulate, simulate_batch
+from hfv_plant.model import inertia_draw
+from hfv_plant.schema import ParameterError
+
+ALL = tuple(montecarlo.VARIATIONS)
+
+
+def run_params(c: Campaign, law: str):
+    base = c.base_params(law)
+    return [SCHEMA.resolve(c.overrides(i), base=base) for i in range(c.runs)]
+
+
+def strip(res):
+    res = dict(res)
+    for k in ("elapsed_s", "backend", "workers", "scheduler"):
+        res.pop(k)
+    return res
+
+
+@pytest.mark.parametrize("law", ["hybrid", "adaptive", "indi_observer", "paper_literal"])
+def test_vectorised_equals_sequential(law):
+    """One batch of N runs (per-run inertia, mu, phase, scale) == N single simulate() runs, to 1e-9 rad."""
+    c = Campaign(laws=(law,), runs=5, seed=11, vary=ALL, sets=("duration_s=1.5",))
+    ps = run_params(c, law)
+    batch = simulate_batch(ps)
+    assert len({round(float(q), 12) for q in batch.iy_ratio}) == 5
+    for i, p in enumerate(ps):
+        single = simulate(p)
+        assert np.max(np.abs(batch.x[:, i] - single.x)) <= 1e-9
+        assert np.max(np.abs(batch.u[:, i] - single.u)) <= 1e-9
+        rebuilt = batch.run(i)
+        for f in ("x", "u", "d", "dhat", "theta2", "y"):
+            assert np.max(np.abs(getattr(rebuilt, f) - getattr(single, f))) <= 1e-9, f
+        assert rebuilt.iy_ratio == single.iy_ratio
+        assert rebuilt.score()["channels"]["theta"]["ts_s"] == single.score()["channels"]["theta"]["ts_s"]
+    theta = simulate_batch(ps, record="theta")
+    assert theta.x is None and np.array_equal(theta.theta, batch.x[:, :, 2])
+
+
+def test_batch_rejects_runs_that_differ_in_shared_parameters():
+    c = Campaign(laws=("hybrid",), runs=2, sets=("duration_s=0.1",))
+    ps = run_params(c, "hybrid")
+    ps[1] = SCHEMA.resolve({"cascade.w_q": 25.0}, base=ps[1])
+    with pytest.raises(ValueError, match="cascade.w_q"):
+        simulate_batch(ps)
+    assert "seed" in PER_RUN_KEYS
+
+
+def test_draws_follow_the_seed_and_match_hfv_sim():
+    c = Campaign(laws=("hybrid",), runs=6, seed=40, vary=ALL)
+    base = c.base_params("hybrid")
+    plants = BatchPlant(run_params(c, "hybrid"))
+    for i in range(c.runs):
+        o = c.overrides(i)
+        assert o["seed"] == 40 + i
+        iy = inertia_draw(base["vehicle.iy0_kg_m2"], base["delta_iy"], 40 + i)
+        assert plants.plants[i].iy == iy
+        assert abs(o["delta_mu_deg"]) <= abs(base["delta_mu_deg"])
+        assert all(0.0 <= v < 2 * math.pi for v in o["disturbance.phase_rad"])
+        assert 0.0 <= o["disturbance_scale"] <= base["disturbance_scale"]
+        # hfv-sim --seed 40+i flies the same inertia
+        args = cli.build_parser().parse_args(["--seed", str(40 + i)])
+        assert build_plant(cli.parameters_from_args(args)).iy == iy
+    # each variation's value does not depend on what else is varied
+    only_mu = Campaign(laws=("hybrid",), runs=6, seed=40, vary=("delta_mu_deg",))
+    assert [only_mu.overrides(i)["delta_mu_deg"] for i in range(6)] == [c.overrides(i)["delta_mu_deg"]
+                                                                       for i in range(6)]
+    # inertia not varied: every run flies seed S's inertia, as hfv-sim --seed S
+    assert {only_mu.overrides(i)["seed"] for i in range(6)} == {40}
+
+
+def test_rerun_command_reproduces_the_run():
+    c = Campaign(laws=("hybrid", "indi"), runs=4, seed=3, vary=ALL, sets=("duration_s=2.0",))
+    res = run_campaign(c, progress="off")
+    for law in c.laws:
+        r = res["results"][law]
+        i = r["worst"]["overall"]["run"]
+        argv = shlex.split(r["worst"]["overall"]["command"])
+        assert argv[0] == "hfv-sim"
+        run = simulate(cli.parameters_from_args(cli.build_parser().parse_args(argv[1:])))
+        theta = run.score()["channels"]["theta"]
+        assert theta["settled"] == r["per_run"]["settled"][i]
+        assert theta["ts_s"] == r["per_run"]["ts_s"][i]
+        assert theta["ess"] == pytest.approx(r["per_run"]["ess"][i], rel=1e-9, abs=1e-15)
+        assert run.iy_ratio == pytest.approx(r["per_run"]["iy_ratio"][i], rel=1e-15)
+
+
+def test_statistics():
+    c = Campaign(laws=("nominal", "hybrid"), runs=8, vary=("delta_iy", "delta_mu_deg"), sets=("duration_s=3.0",))
+    res = run_campaign(c, progress="off")
+    for law, r in res["results"].items():
+        pr = r["per_run"]
+        settled = np.array(pr["settled"])
+        assert r["settle_rate"] == settled.mean()
+        ess = np.array(pr["ess"])
+        st = r["stats"]["ess"]
+        assert st["mean"] == pytest.approx(ess.mean())
+        assert st["p50"] == pytest.approx(np.median(ess))
+        assert st["p5"] <= st["p50"] <= st["p95"] <= st["worst"] == ess.max()
+        assert r["worst"]["ess"]["seed"] == int(np.argmax(ess))
+        if settled.all():
+            assert r["stats"]["ts_s"]["worst"] == max(pr["ts_s"])
+        else:
+            assert r["stats"]["ts_s"]["worst"] is None
+            assert not pr["settled"][r["worst"]["overall"]["run"]]
+    assert res["results"]["hybrid"]["settle_rate"] == 1.0
+    text = montecarlo.table(res)
+    assert "hybrid" in text and "ess (rad)" in text
+    assert montecarlo.table(res, markdown=True).startswith("| law |")
+
+
+def test_deterministic_across_workers_and_chunks():
+    kw = dict(laws=("hybrid", "indi_observer"), runs=6, seed=5, vary=ALL, sets=("duration_s=0.6",))
+    one = run_campaign(Campaign(chunk_size=2, **kw), workers=1, progress="off")
+    two = run_campaign(Campaign(chunk_size=2, **kw), workers=2, progress="off")
+    assert strip(one) == strip(two)  # same chunks: bit for bit
+    whole = run_campaign(Campaign(chunk_size=6, **kw), workers=1, progress="off")
+    for law in kw["laws"]:
+        a, b = one["results"][law]["per_run"], whole["results"][law]["per_run"]
+        assert a["settled"] == b["settled"] and a["ts_s"] == b["ts_s"]
+        np.testing.assert_allclose(a["ess"], b["ess"], rtol=1e-12, atol=1e-15)
+
+
+def test_dask_backend_equals_local():
+    pytest.importorskip("distributed", reason="the 'distributed' package is not installed")
+    c = Campaign(laws=("hybrid",), runs=4, seed=2, vary=ALL, sets=("duration_s=0.5",), chunk_size=2)
+    local = run_campaign(c, progress="off")
+    dask = run_campaign(c, workers=2, backend="dask", progress="off")  # LocalCluster on 127.0.0.1, no dashboard
+    assert dask["backend"] == "dask"
+    assert strip(dask) == strip(local)
+
+
+def test_local_cluster_is_loopback_without_dashboard():
+    pytest.importorskip("distributed", reason="the 'distributed' package is not installed")
+    with montecarlo.local_cluster(1) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        assert cluster.scheduler_spec["options"]["dashboard"] is False  # no Bokeh dashboard
+        # what HTTP the scheduler still serves (health, metrics) is on the loopback too
+        assert cluster.scheduler.http_server.address == "127.0.0.1"
+
+
+def test_cli_json_plot_and_errors(tmp_path, capsys):
+    js, png = tmp_path / "mc.json", tmp_path / "mc.png"
+    argv = ["--runs", "3", "--duration", "0.5", "--laws", "nominal,indi", "--vary", "delta_iy,disturbance_phase",
+            "--json", str(js), "--plot", str(png), "--progress", "off"]
+    assert montecarlo.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "worst run" in out and "hfv-sim --scenario paper_harsh --law indi" in out
+    res = json.loads(js.read_text())
+    assert res["runs"] == 3 and set(res["results"]) == {"nominal", "indi"}
+    assert res["vary"] == ["delta_iy", "disturbance_phase"] and res["duration_s"] == 0.5
+    assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
+    for bad in (["--vary", "wind"], ["--laws", "pid"], ["--runs", "0"], ["--scheduler", "tcp://127.0.0.1:1"],
+                ["--set", "seed=3"], ["--set", "delta_iy=7"]):
+        assert montecarlo.main(bad + ["--progress", "off"]) == 2
+        assert "hfv-montecarlo: error:" in capsys.readouterr().err
+    with pytest.raises(ParameterError):
+        Campaign(runs=2, vary=("nope",))
+
+
+class FakeTTY(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_bar():
+    s = FakeTTY()
+    bar = Progress(10, mode="auto", stream=s, after_s=0.0)
+    bar.update(5)
+    bar.update(10)
+    bar.close()
+    assert "100.0 %" in s.getvalue() and "#" in s.getvalue()
+    quiet = io.StringIO()
+    bar = Progress(10, mode="auto", stream=quiet, after_s=0.0)  # not a terminal, short: nothing
+    bar.update(10)
+    bar.close()
+    assert quiet.getvalue() == ""
+    off = FakeTTY()
+    bar = Progress(10, mode="off", stream=off, after_s=0.0)
+    bar.update(10)
+    assert off.getvalue() == ""
+
+
+@pytest.mark.parametrize("profile", ["paper", "custom", "none"])
+def test_batch_disturbance_is_the_profile(profile):
+    """The batched d(t) (sines once per step, per-run phase and scale) == hfv_plant's profile of each run."""
+    from hfv_control.config import run_parameters
+    from hfv_control.simulator import BatchDisturbance
+    from hfv_plant.disturbance import disturbance_from_params
+
+    base = run_parameters("paper_harsh", sets={
+        "disturbance.profile": profile, "disturbance.amplitude": [0.02, -0.1, 0.05],
+        "disturbance.frequency_rad_s": [0.5, 3.0, 7.0], "disturbance.bias": [0.01, 0.0, -0.02],
+        "disturbance.start_s": 0.25, "disturbance_scale": 1.5})
+    ps = [SCHEMA.resolve({"disturbance.phase_rad": [0.1 * i, -0.3 * i, 2.0], "disturbance_scale": 0.5 * i},
+                         base=base) for i in range(4)]
+    t = np.arange(1001) * 1e-3
+    bd = BatchDisturbance(ps, t)
+    for k in (0, 249, 250, 251, 777, 1000):
+        d = bd(k)
+        for i, p in enumerate(ps):
+            np.testing.assert_allclose(d[i], disturbance_from_params(p)(t[k]), rtol=0, atol=1e-15)
