@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--ros", action="store_true", help="through the four ROS 2 nodes (lockstep by default)")
     ap.add_argument("--multiprocess", action="store_true",
                     help="with --ros: each node in its own process (its installed executable)")
+    ap.add_argument("--bag", metavar="DIR", help="with --ros: record the run to this rosbag2 directory")
+    ap.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
     ap.add_argument("--timeout", type=float, default=900.0, metavar="S",
                     help="with --ros: give up after S wall seconds (default 900)")
     ap.add_argument("--scenario", default="paper_harsh", help=f"one of {', '.join(SCENARIOS)} (default paper_harsh)")
@@ -79,21 +81,37 @@ def print_report(res: dict, out=None) -> None:
         print("(the paper has no row for this scenario and law)", file=out)
 
 
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+def install_sigterm_as_interrupt() -> None:
+    """SIGTERM ends a run like Ctrl-C does: children stopped, the bag closed."""
+    import signal
+    signal.signal(signal.SIGTERM, _sigterm)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    if args.multiprocess and not args.ros:
-        ap.error("--multiprocess needs --ros")
+    install_sigterm_as_interrupt()
+    if (args.multiprocess or args.bag) and not args.ros:
+        ap.error("--multiprocess and --bag need --ros")
     try:
         params = parameters_from_args(args)
         if args.ros:
             from . import runner
+            from .bag import BagError
+            runner.install_stop_handlers()
+            go = runner.run_multiprocess if args.multiprocess else runner.run_in_process
             try:
-                if args.multiprocess:
-                    run = runner.run_multiprocess(params, timeout_s=args.timeout, progress=True)
-                else:
-                    run = runner.run_in_process(params, timeout_s=args.timeout, progress=True)
-            except runner.RunError as e:
+                run = go(params, timeout_s=args.timeout, progress=True, bag=args.bag, storage=args.storage,
+                         scenario=args.scenario)
+            except runner.RunInterrupted as e:
+                print(f"hfv-sim: {e}" + (f"; the bag {args.bag} is closed and readable up to there" if args.bag else ""),
+                      file=sys.stderr)
+                return 130
+            except (runner.RunError, BagError) as e:
                 print(f"hfv-sim: error: {e}", file=sys.stderr)
                 return 1
         else:

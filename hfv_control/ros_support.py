@@ -25,8 +25,8 @@ from hfv_plant.parameters import LOOP_SPECS as NODE_SPECS  # noqa: E402,F401 (re
 from hfv_plant.schema import ParameterError, ParamSpec, Schema  # noqa: E402
 
 #: The control loop: reliable (a lost message would stall lockstep for good),
-#: volatile; a few messages of slack for early arrivals across processes.
-QOS_LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+#: volatile; slack for early arrivals across processes and for a fast replay.
+QOS_LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 #: Announcements (ready, done): late joiners still get the last one.
 QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -98,6 +98,16 @@ class ParamNode(Node):
         super().__init__(name, **kwargs)
         self.schema = Schema.of(tuple(specs))
         self.p: dict[str, Any] = {}
+        # Overrides (-p, --params-file, parameter_overrides) of the wrong ROS type: an
+        # integer for a double is converted (``-p cascade.w_theta:=3``); anything else
+        # is refused here with the schema's message instead of rclpy's traceback.
+        overrides = getattr(self, "_parameter_overrides", {})
+        for spec in self.schema:
+            if spec.name in overrides:
+                fixed = self._coerce(overrides[spec.name])
+                if isinstance(fixed, SetParametersResult):
+                    raise ParameterError(f"node {name}: {fixed.reason}")
+                overrides[spec.name] = fixed
         for spec in self.schema:
             param = self.declare_parameter(spec.name, to_ros_value(spec, spec.default), descriptor(spec))
             try:
@@ -110,6 +120,46 @@ class ParamNode(Node):
 
     def check_params(self, p: Mapping[str, Any]) -> None:
         """Whole-set validation; raise ParameterError (or ValueError) to reject."""
+
+    def _coerce(self, prm: Parameter) -> Parameter | SetParametersResult:
+        """``prm`` with the declared ROS type of its spec, or the rejection naming it.
+
+        rclpy refuses a value of another type with a reason that does not name
+        the parameter ("Wrong parameter type, expected 'Type.DOUBLE'..."), and
+        refuses an integer for a double although the schema accepts it: what the
+        schema accepts is converted to the declared type, the rest is rejected
+        with the schema's reason. Not-set values and names outside the schema
+        are left to rclpy.
+        """
+        spec = self.schema.specs.get(prm.name)
+        if spec is None or prm.type_ == Parameter.Type.NOT_SET or prm.type_.value == _ROS_TYPE[spec.type]:
+            return prm
+        try:
+            value = spec.validate(prm.value)
+        except ParameterError as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        return Parameter(prm.name, Parameter.Type(_ROS_TYPE[spec.type]), to_ros_value(spec, value))
+
+    def _coerce_all(self, params: Sequence[Parameter]) -> list[Parameter] | SetParametersResult:
+        out = []
+        for prm in params:
+            fixed = self._coerce(prm)
+            if isinstance(fixed, SetParametersResult):
+                self.diag.count("rejected_parameters", fixed.reason)
+                return fixed
+            out.append(fixed)
+        return out
+
+    def set_parameters(self, parameter_list: Sequence[Parameter]) -> list[SetParametersResult]:
+        """As rclpy's (one result per parameter), with :meth:`_coerce` applied first."""
+        return [self.set_parameters_atomically([prm]) for prm in parameter_list]
+
+    def set_parameters_atomically(self, parameter_list: Sequence[Parameter]) -> SetParametersResult:
+        """As rclpy's (the parameter services call this), with :meth:`_coerce` applied first."""
+        fixed = self._coerce_all(parameter_list)
+        if isinstance(fixed, SetParametersResult):
+            return fixed
+        return super().set_parameters_atomically(fixed)
 
     def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
         """Called after an accepted change; takes effect at the next step."""
@@ -130,8 +180,11 @@ class ParamNode(Node):
         try:
             self.check_params(new)
         except ValueError as e:
-            self.diag.count("rejected_parameters", str(e))
-            return SetParametersResult(successful=False, reason=str(e))
+            reason = str(e)
+            if not any(name in reason for name in changed):
+                reason = f"rejected {', '.join(changed)}: {reason}"
+            self.diag.count("rejected_parameters", reason)
+            return SetParametersResult(successful=False, reason=reason)
         old, self.p = self.p, new
         if changed:
             self.on_params_changed(old, changed)

@@ -15,7 +15,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -45,6 +45,29 @@ NODE_EXECUTABLES = ("plant", "disturbance_injector", "observer", "controller")
 
 class RunError(RuntimeError):
     """A ROS run that did not complete."""
+
+
+class RunInterrupted(RunError):
+    """SIGINT or SIGTERM during a run (the bag, if any, is closed and readable)."""
+
+
+_stop_requested = False
+
+
+def request_stop(signum=None, frame=None) -> None:
+    """Signal handler: end the current run at the next executor turn.
+
+    A flag, not an exception: an exception raised inside an rclpy callback
+    surfaces as an unrelated RuntimeError from pybind11.
+    """
+    global _stop_requested
+    _stop_requested = True
+
+
+def install_stop_handlers() -> None:
+    import signal as _signal
+    for sig in (_signal.SIGINT, _signal.SIGTERM):
+        _signal.signal(sig, request_stop)
 
 
 class Collector(Node):
@@ -153,8 +176,18 @@ def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float
     deadline = time.monotonic() + timeout_s
     state = {"last": time.monotonic(), "shown": False}
     t_end = p["duration_s"]
+    from rclpy.executors import ExternalShutdownException
+    global _stop_requested
+    _stop_requested = False
     while not collector.complete():
-        executor.spin_once(timeout_sec=0.05)
+        try:
+            executor.spin_once(timeout_sec=0.05)
+        except (KeyboardInterrupt, ExternalShutdownException, RuntimeError):
+            if not (_stop_requested or not collector.context.ok()):
+                raise
+            _stop_requested = True
+        if _stop_requested or not collector.context.ok():
+            raise RunInterrupted(f"interrupted at step {collector.counts['state']} of {collector.n}")
         if progress:
             _progress(collector, t_end, state)
         if collector.done is not None and collector.done["status"] != "completed":
@@ -181,10 +214,27 @@ def _recorder_factory(p: Mapping[str, Any], bag: str | None, storage: str, scena
 
 
 def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: bool = False,
-                   extra_nodes=(), bag: str | None = None, storage: str = "mcap", scenario: str = "") -> Run:
-    """All four nodes and the collector in this process, one EventsExecutor."""
+                   extra_nodes=(), bag: str | None = None, storage: str = "mcap", scenario: str = "",
+                   replace: Mapping[str, Callable[..., Node]] | None = None,
+                   inspect: Callable[[dict[str, Node]], None] | None = None) -> Run:
+    """All four nodes and the collector in this process, one EventsExecutor.
+
+    ``extra_nodes`` are factories ``f(context) -> Node`` spun with the others.
+    ``replace`` maps a node name (``plant``, ``disturbance_injector``, ``observer``,
+    ``controller``) to a class used instead of the standard one, called as
+    ``cls(parameter_overrides=..., context=..., enable_rosout=False)`` (tests use it
+    to delay or silence an input). ``inspect`` is called with ``{name: node}`` after
+    a completed run, before the nodes are destroyed.
+    """
     from hfv_plant import disturbance_node, plant_node
     from . import controller_node, observer_node
+
+    classes = {"plant": plant_node.PlantNode, "disturbance_injector": disturbance_node.DisturbanceInjector,
+               "observer": observer_node.ObserverNode, "controller": controller_node.ControllerNode}
+    unknown = set(replace or ()) - set(classes)
+    if unknown:
+        raise ValueError(f"replace: unknown node(s) {', '.join(sorted(unknown))}: expected some of {', '.join(classes)}")
+    classes.update(replace or {})
 
     ctx = Context()
     rclpy.init(context=ctx, args=[])
@@ -196,12 +246,10 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
             wait_for.append("recorder")
         plant_p = dict(p, **{"lockstep.wait_for": tuple(wait_for)})
         kw = dict(context=ctx, enable_rosout=False)
-        nodes = [
-            plant_node.PlantNode(parameter_overrides=node_parameters(plant_node.SPECS, plant_p), **kw),
-            disturbance_node.DisturbanceInjector(parameter_overrides=node_parameters(disturbance_node.SPECS, p), **kw),
-            observer_node.ObserverNode(parameter_overrides=node_parameters(observer_node.SPECS, p), **kw),
-            controller_node.ControllerNode(parameter_overrides=node_parameters(controller_node.SPECS, p), **kw),
-        ]
+        specs = {"plant": plant_node.SPECS, "disturbance_injector": disturbance_node.SPECS,
+                 "observer": observer_node.SPECS, "controller": controller_node.SPECS}
+        nodes = [classes[name](parameter_overrides=node_parameters(specs[name], plant_p if name == "plant" else p),
+                               **kw) for name in specs]
         collector = Collector(step_count(p), period_ns(p["control_rate_hz"]), context=ctx)
         nodes.append(collector)
         nodes.extend(f(ctx) for f in extra_nodes)
@@ -212,6 +260,8 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
             _wait(ex, collector, p, timeout_s, progress)
         finally:
             ex.shutdown()
+        if inspect is not None:
+            inspect({n.get_name(): n for n in nodes})
         return _result(p, collector)
     finally:
         for n in nodes:

@@ -1,0 +1,216 @@
+"""Bags: round trip in both storages, independent MCAP reading, scoring, replay, crash safety."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hfv_control.bag import BagError, read_bag, score_bag
+from hfv_control.config import run_parameters
+from hfv_control.simulator import simulate
+
+REPO = Path(__file__).resolve().parents[2]
+BIN = Path(sys.executable).parent
+REFERENCE_BAG = REPO / "bags" / "reference" / "paper_harsh-hybrid-2s"
+
+
+def short(duration=1.0, law="hybrid", **sets):
+    return run_parameters("paper_harsh", law=law, sets={"duration_s": duration, **sets})
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """One short hybrid run recorded in each storage (a domain of its own)."""
+    from hfv_control import runner
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    out = {}
+    base = tmp_path_factory.mktemp("bags")
+    p = short()
+    for storage in ("mcap", "sqlite3"):
+        path = base / storage
+        run = runner.run_in_process(p, bag=str(path), storage=storage, scenario="paper_harsh", timeout_s=120)
+        out[storage] = (path, run)
+    return p, out
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_round_trip_equals_the_live_run(recorded, storage):
+    p, runs = recorded
+    path, run = runs[storage]
+    b = read_bag(path)
+    n = len(run.t)
+    assert b["counts"]["/hfv/state"] == n and b["counts"]["/hfv/elevator_cmd"] == n
+    np.testing.assert_array_equal(b["x"], run.x)
+    np.testing.assert_array_equal(b["u"], run.u)
+    np.testing.assert_array_equal(b["dhat"], run.dhat)
+    np.testing.assert_array_equal(b["d"], run.d)
+    # and the live run is the offline core's
+    np.testing.assert_allclose(run.x, simulate(p).x, atol=1e-9, rtol=0)
+    meta = (path / "metadata.yaml").read_text()
+    assert "offered_qos_profiles" in meta and ("mcap" if storage == "mcap" else "sqlite3") in meta
+
+
+def test_mcap_read_independently_gives_the_same_messages_and_stamps(recorded):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path, run = recorded[1]["mcap"]
+    files = list(path.glob("*.mcap"))
+    assert len(files) == 1
+    states = {}
+    with open(files[0], "rb") as f:
+        for _schema, channel, message, ros in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if channel.topic == "/hfv/state":
+                stamp = ros.header.stamp.sec * 10 ** 9 + ros.header.stamp.nanosec
+                assert message.log_time == stamp  # log time is the simulation stamp
+                states[stamp] = (ros.vector.x, ros.vector.y, ros.vector.z)
+    h_ns = 1_000_000
+    x = np.array([states[k * h_ns] for k in range(len(run.t))])
+    np.testing.assert_array_equal(x, run.x)
+
+
+def test_scorer_numbers_equal_the_live_runs(recorded):
+    for storage in ("mcap", "sqlite3"):
+        path, run = recorded[1][storage]
+        live = run.score()
+        scored = score_bag(path)
+        assert scored["channels"] == live["channels"]
+        assert scored["summary"] == live["summary"]
+
+
+def test_replay_into_a_fresh_observer_reproduces_the_estimate(recorded, ros_context):
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped
+
+    from hfv_control import observer_node
+    from hfv_control.player import replay
+    from hfv_control.ros_support import QOS_LOOP, ns_of
+    from hfv_control.runner import node_parameters
+
+    p, runs = recorded
+    path, run = runs["mcap"]
+    obs = observer_node.ObserverNode(context=ros_context,
+                                     parameter_overrides=node_parameters(observer_node.SPECS, p))
+    listener = rclpy.create_node("listener", context=ros_context)
+    got = {}
+    listener.create_subscription(Vector3Stamped, "hfv/disturbance_estimate",
+                                 lambda m: got.__setitem__(ns_of(m.header.stamp),
+                                                           (m.vector.x, m.vector.y, m.vector.z)), QOS_LOOP)
+    n = replay(str(path), rate=None, topics=["hfv/state", "hfv/elevator_cmd"], context=ros_context,
+               extra_nodes=[obs, listener])
+    assert n == 2 * len(run.t)
+    est = np.array([got[k * 1_000_000] for k in range(len(run.t))])
+    np.testing.assert_allclose(est, run.dhat, atol=1e-9, rtol=0)
+
+
+def test_same_seed_twice_gives_identical_message_data(tmp_path, ros_domain):
+    from rosbags.rosbag2 import Reader
+
+    from hfv_control import runner
+    p = short(0.5)
+    data = []
+    for i in range(2):
+        path = tmp_path / f"run{i}"
+        runner.run_in_process(p, bag=str(path), scenario="paper_harsh", timeout_s=60)
+        with Reader(path) as r:
+            data.append(sorted((c.topic, t, bytes(raw)) for c, t, raw in r.messages()))
+    assert len(data[0]) > 0 and data[0] == data[1]
+
+
+def _interrupt(tmp_path, storage, sig):
+    bag = tmp_path / f"{storage}-{sig.name}"
+    proc = subprocess.Popen([str(BIN / "hfv-sim"), "--ros", "--bag", str(bag), "--storage", storage,
+                             "--duration", "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=dict(os.environ))
+    deadline = time.monotonic() + 60
+    # wait until the flight is well under way (the bag has data), then interrupt
+    while time.monotonic() < deadline and proc.poll() is None:
+        files = list(bag.glob("*.mcap")) + list(bag.glob("*.db3"))
+        if files and files[0].stat().st_size > 200_000:
+            break
+        time.sleep(0.2)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    return bag, proc.returncode, err.decode()
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_interrupted_run_leaves_a_readable_bag(tmp_path, ros_domain, storage, sig):
+    bag, rc, err = _interrupt(tmp_path, storage, sig)
+    assert rc == 130, err
+    assert "closed and readable" in err and "Traceback" not in err
+    b = read_bag(bag)
+    k = b["counts"]["/hfv/state"]
+    assert 0 < k < 30001
+    # every step up to the interruption is there, in order, and equals the offline core
+    assert not np.isnan(b["x"]).any()
+    np.testing.assert_allclose(b["x"], simulate(short(30.0)).x[:k], atol=1e-9, rtol=0)
+
+
+def test_sigkill_leaves_the_data_and_run_yaml_and_the_scorer_says_so(tmp_path, ros_domain):
+    """What SIGKILL leaves (README): the MCAP data written so far and run.yaml, no metadata.yaml."""
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Message
+
+    bag, _, _ = _interrupt(tmp_path, "mcap", signal.SIGKILL)
+    assert (bag / "run.yaml").is_file() and not (bag / "metadata.yaml").exists()
+    n = 0
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        try:
+            for rec in StreamReader(f).records:
+                n += isinstance(rec, Message)
+        except Exception:  # noqa: BLE001 - the file ends mid-record: expected
+            pass
+    assert n > 0
+    r = subprocess.run([str(BIN / "hfv-score"), str(bag)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "metadata.yaml" in r.stderr
+
+
+def test_reference_bag_scores_as_the_core_computes():
+    """The committed reference bag: a change in the numbers is noticed."""
+    scored = score_bag(REFERENCE_BAG)
+    info = read_bag(REFERENCE_BAG)["info"]
+    p = run_parameters(info["scenario"], sets=info["parameters"])
+    fresh = simulate(p).score()
+    for ch in ("theta", "alpha", "q", "mu"):
+        for key in ("settled", "ts_s", "ov_pct"):
+            assert scored["channels"][ch][key] == pytest.approx(fresh["channels"][ch][key], abs=1e-12)
+        assert scored["channels"][ch]["ess"] == pytest.approx(fresh["channels"][ch]["ess"], abs=1e-12)
+    np.testing.assert_allclose(read_bag(REFERENCE_BAG)["x"], simulate(p).x, atol=1e-9, rtol=0)
+
+
+def test_scorer_bad_inputs_one_line_each_and_others_still_scored(tmp_path):
+    truncated = tmp_path / "truncated"
+    truncated.mkdir()
+    for f in REFERENCE_BAG.iterdir():
+        data = f.read_bytes()
+        (truncated / f.name).write_bytes(data[: len(data) // 2] if f.suffix == ".mcap" else data)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "metadata.yaml").write_text("")
+    noise = tmp_path / "noise"
+    noise.mkdir()
+    (noise / "metadata.yaml").write_bytes(os.urandom(512))
+    (noise / "noise.mcap").write_bytes(os.urandom(4096))
+    plain = tmp_path / "plain.txt"
+    plain.write_text("not a bag")
+    bad = [tmp_path / "missing", truncated, empty, noise, plain]
+    r = subprocess.run([str(BIN / "hfv-score"), *map(str, bad), str(REFERENCE_BAG)], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == len(bad) and all(line.startswith("hfv-score: error: ") for line in lines)
+    assert "Traceback" not in r.stderr
+    assert "paper_harsh" in r.stdout  # the good bag was still scored
+
+
+def test_score_bag_rejects_a_missing_path(tmp_path):
+    with pytest.raises(BagError, match="no such file"):
+        read_bag(tmp_path / "nope")
