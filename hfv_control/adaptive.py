@@ -21,7 +21,7 @@ class LawError(ValueError):
 def lyapunov_p(am: np.ndarray, q0: float) -> np.ndarray:
     """``P`` solving ``Am^T P + P Am = -q0 I``; ``Am`` must be Hurwitz."""
     eig = np.linalg.eigvals(am)
-    if np.max(eig.real) >= 0.0:
+    if np.max(eig.real) >= -1e-6:  # (a pole at 0 to rounding makes P arbitrary)
         raise LawError(
             "the nominal closed loop is not Hurwitz (eigenvalues "
             + ", ".join(f"{e.real:.3g}" for e in eig)

@@ -43,9 +43,13 @@ def scenario_file(scenario: str) -> Path:
 def run_parameters(scenario: str, *, law: str | None = None, params_files: Iterable[str] = (),
                    sets: Mapping[str, Any] | Iterable[tuple[str, Any]] = ()) -> dict[str, Any]:
     """Validated parameters of one run; raises :class:`ParameterError` on any bad input."""
-    p = SCHEMA.resolve(load_params_file(str(scenario_file(scenario))))
-    for f in params_files:
-        p = SCHEMA.resolve(load_params_file(f), base=p)
+    p = SCHEMA.defaults()
+    for f in (str(scenario_file(scenario)), *params_files):
+        try:
+            p = SCHEMA.resolve(load_params_file(f), base=p)
+        except ParameterError as e:
+            text = str(e)
+            raise ParameterError(text if text.startswith("params file") else f"params file {f}: {text}") from None
     if law is not None:
         p = SCHEMA.resolve({"law": law}, base=p)
     items = sets.items() if isinstance(sets, Mapping) else sets

@@ -1,4 +1,6 @@
-"""Generate the README's parameter table from the schema (``python -m hfv_control.docs``).
+"""Generate the README's parameter table from the schema.
+
+``python -m hfv_control.docs`` prints it; ``python -m hfv_control.docs --write README.md`` updates it.
 
 A test checks that the README holds exactly this table, so it stays true.
 """
@@ -54,5 +56,17 @@ def parameter_table() -> str:
     return "\n".join(lines)
 
 
+def update_readme(path: str) -> None:
+    """Replace the table between the markers of ``path`` in place."""
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    start, end = text.index(BEGIN), text.index(END) + len(END)
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(text[:start] + parameter_table() + text[end:])
+
+
 if __name__ == "__main__":
-    sys.stdout.write(parameter_table() + "\n")
+    if len(sys.argv) == 3 and sys.argv[1] == "--write":
+        update_readme(sys.argv[2])
+    else:
+        sys.stdout.write(parameter_table() + "\n")

@@ -29,8 +29,10 @@ import argparse
 import json
 import logging
 import math
+import os
 import shlex
 import sys
+import textwrap
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Sequence
@@ -284,22 +286,31 @@ def _run_local(tasks: Sequence[ChunkTask], workers: int, progress: Progress) -> 
                 sum(len(t.overrides) for t in tasks[:j]) + n * k / max(steps, 1)))
             out.append(run_chunk(task, cb))
         return out
-    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    ctx = mp.get_context("spawn")
     results: list[dict | None] = [None] * len(tasks)
     done = 0
-    with ctx.Pool(min(workers, len(tasks))) as pool:
-        for j, res in pool.imap_unordered(_indexed_chunk, list(enumerate(tasks))):
-            results[j] = res
+    # A worker that dies (e.g. killed, out of memory) raises BrokenProcessPool here instead of a hang.
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=_mp_context()) as pool:
+        futures = {pool.submit(run_chunk, t): j for j, t in enumerate(tasks)}
+        for fut in as_completed(futures):
+            j = futures[fut]
+            results[j] = fut.result()
             done += len(tasks[j].overrides)
             progress.update(done)
     return results  # type: ignore[return-value]
 
 
-def _indexed_chunk(item: tuple[int, ChunkTask]) -> tuple[int, dict]:
-    j, task = item
-    return j, run_chunk(task)
+def _mp_context():
+    """``spawn`` (safe with threads, the same on every OS), unless the main module cannot be
+    re-imported by a spawned child (a script read from stdin): then ``fork`` where it exists."""
+    import multiprocessing as mp
+
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if path is not None and not os.path.isfile(path) and "fork" in mp.get_all_start_methods():
+        return mp.get_context("fork")
+    return mp.get_context("spawn")
 
 
 def local_cluster(workers: int):
@@ -559,7 +570,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Monte Carlo robustness campaign: N runs per law, vectorised over runs; theta ts, ess, ov "
                     "statistics and the worst seed of each law.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="variations (--vary):\n" + "\n".join(f"  {k}: {v}" for k, v in VARIATIONS.items())
+        epilog="variations (--vary):\n" + "\n".join(textwrap.fill(f"{k}: {v}", 88, initial_indent="  ",
+                                                                   subsequent_indent="      ")
+                                                     for k, v in VARIATIONS.items())
                + "\n\nRun i has draw seed S + i. Results do not depend on --workers or --backend.")
     ap.add_argument("--scenario", default="paper_harsh", help=f"one of {', '.join(SCENARIOS)} (default paper_harsh)")
     ap.add_argument("--laws", default=",".join(DEFAULT_LAWS),

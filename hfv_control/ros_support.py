@@ -11,6 +11,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
@@ -48,6 +49,10 @@ TOPIC_DONE = "hfv/done"
 TOPIC_CLOCK = "clock"
 TOPIC_DIAGNOSTICS = "diagnostics"
 
+
+
+#: Parameters rclpy itself declares or reads.
+ROS_OWN_PARAMETERS = {"use_sim_time", "start_type_description_service"}
 
 
 def ns_of(stamp: Time) -> int:
@@ -114,9 +119,29 @@ class ParamNode(Node):
                 self.p[spec.name] = spec.validate(param.value)
             except ParameterError as e:
                 raise ParameterError(f"node {name}: {e}") from None
+        self._refuse_unknown_overrides(name)
         self.check_params(self.p)
         self.add_on_set_parameters_callback(self._on_set)
         self.diag = Diagnostics(self)
+
+    def _refuse_unknown_overrides(self, name: str) -> None:
+        """A parameter file key that no hfv_control node knows is a typo: refuse to start."""
+        from .parameters import SCHEMA
+        known = set(SCHEMA.specs) | set(self.schema.specs)
+        unknown = sorted(k for k in getattr(self, "_parameter_overrides", {})
+                         if k not in known and k not in ROS_OWN_PARAMETERS and not k.startswith("qos_overrides."))
+        files = [a for i, a in enumerate(sys.argv) if i > 0 and sys.argv[i - 1] == "--params-file"]
+        where = f"params file {', '.join(files)}: " if files else ""
+        if unknown:
+            raise ParameterError(f"node {name}: {where}unknown parameter '{unknown[0]}'"
+                                 + (f" (and {len(unknown) - 1} more)" if len(unknown) > 1 else ""))
+        # values meant for the other nodes are checked too: one file, one verdict
+        for key, prm in getattr(self, "_parameter_overrides", {}).items():
+            if key in SCHEMA.specs and key not in self.schema.specs:
+                try:
+                    SCHEMA[key].validate(prm.value)
+                except ParameterError as e:
+                    raise ParameterError(f"node {name}: {where}{e}") from None
 
     def check_params(self, p: Mapping[str, Any]) -> None:
         """Whole-set validation; raise ParameterError (or ValueError) to reject."""
@@ -179,7 +204,7 @@ class ParamNode(Node):
             changed[prm.name] = value
         try:
             self.check_params(new)
-        except ValueError as e:
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
             reason = str(e)
             if not any(name in reason for name in changed):
                 reason = f"rejected {', '.join(changed)}: {reason}"
@@ -199,17 +224,18 @@ class Diagnostics:
         self.counts: dict[str, int] = {}
         self.values: dict[str, str] = {}
         self.last: str = ""
-        self.level = DiagnosticStatus.OK
+        self.level = 0  # an int: DiagnosticStatus.OK/WARN/ERROR are bytes (octet) in rclpy
         self.pub = node.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         self.timer = node.create_timer(period_s, self.publish)
 
-    def count(self, key: str, message: str = "", *, level: int = DiagnosticStatus.WARN,
+    def count(self, key: str, message: str = "", *, level: int | bytes = 1,
               log_every: int = 0) -> None:
+        """Count ``key``; with a message, also raise the level (1 WARN, 2 ERROR) and log the first."""
         n = self.counts.get(key, 0) + 1
         self.counts[key] = n
         if message:
             self.last = message
-            self.level = max(self.level, level)
+            self.level = max(self.level, level[0] if isinstance(level, bytes) else int(level))
             if n == 1 or (log_every and n % log_every == 0):
                 self.node.get_logger().warning(f"{message} (#{n})" if n > 1 else message)
 
@@ -217,7 +243,7 @@ class Diagnostics:
         self.values[key] = str(value)
 
     def publish(self) -> None:
-        st = DiagnosticStatus(level=self.level, name=f"hfv_control: {self.node.get_name()}",
+        st = DiagnosticStatus(level=bytes([self.level]), name=f"hfv_control: {self.node.get_name()}",
                               hardware_id=self.node.get_fully_qualified_name(),
                               message=self.last or "ok")
         st.values = [KeyValue(key=k, value=str(v)) for k, v in {**self.counts, **self.values}.items()]
@@ -239,6 +265,20 @@ def make_executor(context=None):
     return EventsExecutor(context=context)
 
 
+def spin_until(executor, future=None, *, context=None, poll_s: float = 0.1) -> None:
+    """Spin ``executor`` until ``future`` is done (or for ever), ending on shutdown.
+
+    Not ``EventsExecutor.spin()`` / ``spin_until_future_complete()``: in this
+    rclpy (7.1.6) both busy-wait on a CPU core while idle and do not return
+    after a shutdown, so a node ignored Ctrl-C and SIGTERM. ``spin_once`` with
+    a timeout sleeps while idle and raises ExternalShutdownException on a
+    shutdown, which the caller handles.
+    """
+    context = context or rclpy.get_default_context()
+    while context.ok() and not (future is not None and future.done()):
+        executor.spin_once(timeout_sec=poll_s)
+
+
 def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
     """``main()`` of a node executable: init, spin, clean shutdown on Ctrl-C/SIGTERM."""
     if args is None:
@@ -248,17 +288,28 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) ->
               f"{factory.__doc__.strip().splitlines()[0] if factory.__doc__ else ''}\n"
               "Parameters and topics: see the README of hfv_control.")
         return 0
-    rclpy.init(args=list(args))
+    prog = os.path.basename(args[0])
+    try:
+        rclpy.init(args=list(args))
+    except Exception as e:  # noqa: BLE001 - rcl reports a bad --params-file here
+        print(f"{prog}: error: cannot start: {str(e).strip().splitlines()[0]}", file=sys.stderr)
+        return 2
     try:
         try:
             node = factory()
         except (ParameterError, ValueError) as e:
-            print(f"{os.path.basename(args[0])}: error: {e}", file=sys.stderr)
+            print(f"{prog}: error: {e}", file=sys.stderr)
+            return 2
+        except Exception as e:  # noqa: BLE001 - e.g. a parameter file value of the wrong type
+            if type(e).__name__ not in ("InvalidParameterTypeException", "InvalidParameterValueException",
+                                        "ParameterUninitializedException"):
+                raise
+            print(f"{prog}: error: {e}", file=sys.stderr)
             return 2
         ex = make_executor()
         ex.add_node(node)
         try:
-            ex.spin_until_future_complete(node.finished) if hasattr(node, "finished") else ex.spin()
+            spin_until(ex, getattr(node, "finished", None))
         finally:
             ex.shutdown()
             node.destroy_node()

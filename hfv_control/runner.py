@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -36,8 +37,8 @@ from .simulator import Run, build_plant, step_count  # noqa: E402
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
-#: The collector must never lose a message, even when it falls behind.
-QOS_RECORD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+#: The collector must never lose a message, even when it falls behind (keep all it is sent).
+QOS_RECORD = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 
 NODE_EXECUTABLES = ("plant", "disturbance_injector", "observer", "controller")
@@ -70,8 +71,67 @@ def install_stop_handlers() -> None:
         _signal.signal(sig, request_stop)
 
 
+def _align(r: int, n: int) -> int:
+    return (r + n - 1) // n * n
+
+
+def _cdr_header(b: bytes) -> tuple[int, int]:
+    """``(stamp ns, offset after frame_id)`` of a little-endian CDR message starting with a Header.
+
+    Offsets are relative to the data after the 4-byte encapsulation (CDR aligns to those).
+    """
+    sec, nsec, slen = struct.unpack_from("<iII", b, 4)
+    return sec * 1_000_000_000 + nsec, 12 + slen
+
+
+def parse_vector3_stamped(b: bytes) -> tuple[int, tuple[float, float, float]]:
+    ns, r = _cdr_header(b)
+    return ns, struct.unpack_from("<3d", b, 4 + _align(r, 8))
+
+
+def parse_joint_state_position(b: bytes) -> tuple[int, tuple[float, ...]]:
+    ns, r = _cdr_header(b)
+    r = _align(r, 4)
+    (names,) = struct.unpack_from("<I", b, 4 + r)
+    r += 4
+    for _ in range(names):
+        r = _align(r, 4)
+        (slen,) = struct.unpack_from("<I", b, 4 + r)
+        r += 4 + slen
+    r = _align(r, 4)
+    (npos,) = struct.unpack_from("<I", b, 4 + r)
+    r = _align(r + 4, 8) if npos else r + 4
+    return ns, struct.unpack_from(f"<{npos}d", b, 4 + r)
+
+
+def parse_float64_multi_array(b: bytes) -> tuple[float, ...]:
+    (ndim,) = struct.unpack_from("<I", b, 4)
+    r = 4
+    for _ in range(ndim):
+        r = _align(r, 4)
+        (slen,) = struct.unpack_from("<I", b, 4 + r)
+        r = _align(r + 4 + slen, 4) + 8  # label, size, stride
+    r = _align(r, 4) + 4  # data_offset
+    (n,) = struct.unpack_from("<I", b, 4 + r)
+    r = _align(r + 4, 8) if n else r + 4
+    return struct.unpack_from(f"<{n}d", b, 4 + r)
+
+
 class Collector(Node):
-    """Records the loop topics of one run into preallocated arrays indexed by step."""
+    """Records the loop topics of one run; :meth:`unpack` fills arrays indexed by step.
+
+    The subscriptions are raw (``raw=True``) and their callbacks are the
+    buffers' ``append``: during the run the collector only keeps the serialized
+    bytes, so it costs the loop almost nothing (rclpy's message construction is
+    some 30 us a message here, and the collector takes 6 of the 13 deliveries of
+    a step). The bytes are decoded afterwards; little-endian CDR (what every
+    RMW here sends) by a small parser of the three layouts, anything else by
+    ``rclpy.serialization``.
+    """
+
+    TOPICS = ((TOPIC_STATE, Vector3Stamped), (TOPIC_ELEVATOR, JointState), (TOPIC_DISTURBANCE, Vector3Stamped),
+              (TOPIC_ESTIMATE, Vector3Stamped), (TOPIC_ADAPTATION, Float64MultiArray),
+              (TOPIC_OUTPUTS, Float64MultiArray))
 
     def __init__(self, n_steps: int, h_ns: int, **kwargs):
         super().__init__("collector", **kwargs)
@@ -84,60 +144,63 @@ class Collector(Node):
         self.dhat = np.full((n, 3), np.nan)
         self.adapt = np.full((n, 7), np.nan)
         self.y = np.full((n, 7), np.nan)
-        self.counts = dict(state=0, cmd=0)
+        self.raw: dict[str, list[bytes]] = {topic: [] for topic, _ in self.TOPICS}
         self.done: dict | None = None
-        subs = [
-            self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_RECORD),
-            self.create_subscription(JointState, TOPIC_ELEVATOR, self.on_cmd, QOS_RECORD),
-            self.create_subscription(Vector3Stamped, TOPIC_DISTURBANCE, self.on_dist, QOS_RECORD),
-            self.create_subscription(Vector3Stamped, TOPIC_ESTIMATE, self.on_est, QOS_RECORD),
-            self.create_subscription(Float64MultiArray, TOPIC_ADAPTATION, self.on_adapt, QOS_RECORD),
-            self.create_subscription(Float64MultiArray, TOPIC_OUTPUTS, self.on_out, QOS_RECORD),
-        ]
+        subs = [self.create_subscription(mtype, topic, self.raw[topic].append, QOS_RECORD, raw=True)
+                for topic, mtype in self.TOPICS]
         self.create_subscription(String, TOPIC_DONE, self.on_done, QOS_LATCHED)
         self.ready = ReadyAnnouncer(self, lambda: all(s.get_publisher_count() >= 1 for s in subs[:3]))
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages received so far (progress, completeness)."""
+        return {"state": len(self.raw[TOPIC_STATE]), "cmd": len(self.raw[TOPIC_ELEVATOR])}
 
     def _k(self, ns: int) -> int | None:
         k = ns // self.h_ns
         return k if 0 <= k < self.n else None
 
-    def on_state(self, m):
-        k = self._k(ns_of(m.header.stamp))
-        if k is not None:
-            self.x[k] = (m.vector.x, m.vector.y, m.vector.z)
-            self.counts["state"] += 1
+    @staticmethod
+    def _decode(mtype, b: bytes):
+        from rclpy.serialization import deserialize_message
+        m = deserialize_message(b, mtype)
+        if mtype is Float64MultiArray:
+            return tuple(m.data)
+        ns = ns_of(m.header.stamp)
+        if mtype is JointState:
+            return ns, tuple(m.position)
+        return ns, (m.vector.x, m.vector.y, m.vector.z)
 
-    def on_cmd(self, m):
-        k = self._k(ns_of(m.header.stamp))
-        if k is not None and len(m.position) == 1:
-            self.u[k] = m.position[0]
-            self.counts["cmd"] += 1
-
-    def on_dist(self, m):
-        k = self._k(ns_of(m.header.stamp))
-        if k is not None:
-            self.d[k] = (m.vector.x, m.vector.y, m.vector.z)
-
-    def on_est(self, m):
-        k = self._k(ns_of(m.header.stamp))
-        if k is not None:
-            self.dhat[k] = (m.vector.x, m.vector.y, m.vector.z)
-
-    def on_adapt(self, m):
-        k = self._k(int(round(m.data[0] * 1e9)))
-        if k is not None:
-            self.adapt[k] = m.data[1:8]
-
-    def on_out(self, m):
-        k = self._k(int(round(m.data[0] * 1e9)))
-        if k is not None:
-            self.y[k] = m.data[1:8]
+    def unpack(self) -> None:
+        """Decode what was received into ``x, u, d, dhat, adapt, y`` (steps never received stay NaN)."""
+        parsers = {Vector3Stamped: parse_vector3_stamped, JointState: parse_joint_state_position,
+                   Float64MultiArray: parse_float64_multi_array}
+        vec = {TOPIC_STATE: self.x, TOPIC_DISTURBANCE: self.d, TOPIC_ESTIMATE: self.dhat}
+        arr = {TOPIC_ADAPTATION: self.adapt, TOPIC_OUTPUTS: self.y}
+        for topic, mtype in self.TOPICS:
+            parse = parsers[mtype]
+            for b in self.raw[topic]:
+                m = parse(b) if b[:2] == b"\x00\x01" else self._decode(mtype, b)
+                if mtype is Float64MultiArray:
+                    k = self._k(int(round(m[0] * 1e9)))
+                    if k is not None:
+                        arr[topic][k] = m[1:8]
+                    continue
+                k = self._k(m[0])
+                if k is None:
+                    continue
+                if mtype is JointState:
+                    if len(m[1]) == 1:
+                        self.u[k] = m[1][0]
+                else:
+                    vec[topic][k] = m[1]
 
     def on_done(self, m):
         self.done = json.loads(m.data)
 
     def complete(self) -> bool:
-        return self.done is not None and self.counts["cmd"] >= self.n and self.counts["state"] >= self.n
+        c = self.counts
+        return self.done is not None and c["cmd"] >= self.n and c["state"] >= self.n
 
 
 def node_parameters(specs, p: Mapping[str, Any]) -> list[Parameter]:
@@ -162,13 +225,16 @@ def _progress(collector: Collector, t_end: float, state: dict) -> None:
 
 
 def _result(p: Mapping[str, Any], c: Collector) -> Run:
+    c.unpack()
     plant = build_plant(p)
     n = c.n
     t = np.arange(n) * c.h_ns * 1e-9
     dhat = c.dhat if LAWS[p["law"]].observer else np.zeros((n, 3))
     r = np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
-    return Run(dict(p), plant.iy_ratio, t, c.x, c.u, c.d, dhat, c.adapt[:, 0:3], c.adapt[:, 3], c.adapt[:, 4:7],
-               c.y, r)
+    run = Run(dict(p), plant.iy_ratio, t, c.x, c.u, c.d, dhat, c.adapt[:, 0:3], c.adapt[:, 3], c.adapt[:, 4:7],
+              c.y, r)
+    run.loop_wall_s = getattr(c, "loop_wall_s", float("nan"))  # stepping only, without start-up
+    return run
 
 
 def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float, progress: bool,
@@ -179,7 +245,10 @@ def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float
     from rclpy.executors import ExternalShutdownException
     global _stop_requested
     _stop_requested = False
+    t_first = None
     while not collector.complete():
+        if t_first is None and collector.counts["state"]:
+            t_first = time.monotonic()
         try:
             executor.spin_once(timeout_sec=0.05)
         except (KeyboardInterrupt, ExternalShutdownException, RuntimeError):
@@ -197,6 +266,8 @@ def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float
         if time.monotonic() > deadline:
             raise RunError(f"ROS run timed out after {timeout_s:.0f} s at step {collector.counts['state']}"
                            f" of {collector.n}")
+    #: Wall time of the stepping itself (first state seen .. everything received), for benchmarks.
+    collector.loop_wall_s = time.monotonic() - (t_first or time.monotonic())
     if state["shown"]:
         sys.stderr.write("\n")
 
@@ -374,10 +445,21 @@ def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress
             for n in local:
                 ex.add_node(n)
 
+            plant_exit: list[float] = []
+
             def alive() -> bool:
-                dead = procs.dead()
-                if dead and collector.done is None:
-                    raise RunError(f"node process '{dead[0]}' exited early: {procs.log_tail(dead[0])}")
+                for name in procs.dead():
+                    rc = procs.procs[name].returncode
+                    if name == "plant" and rc == 0:
+                        # The flight is over and the plant saw its 'done' acknowledged; what it
+                        # published may still be queued here, behind a slower collector.
+                        plant_exit.append(plant_exit[0] if plant_exit else time.monotonic())
+                        if time.monotonic() - plant_exit[0] > 10.0:
+                            raise RunError(f"the plant finished 10 s ago but the collector has only"
+                                           f" {collector.counts} of {collector.n} steps: messages were lost")
+                        continue
+                    if collector.done is None or rc != 0:
+                        raise RunError(f"node process '{name}' exited early (code {rc}): {procs.log_tail(name)}")
                 return True
             try:
                 _wait(ex, collector, p, timeout_s, progress, alive)

@@ -78,7 +78,14 @@ class PlantStepper:
 
 
 class BatchPlant:
-    """The N truth plants of a batch: per-run ``A`` (N, 3, 3), ``B`` (N, 3)."""
+    """The N truth plants of a batch: per-run ``A`` (N, 3, 3), ``B`` (N, 3).
+
+    When every run has the same truth model (N = 1, or nothing that changes
+    ``A``/``B`` varies) the step is :class:`PlantStepper`'s, with one shared
+    matrix pair, so a single run gives the plant node's numbers bit for bit;
+    otherwise each run is stepped by its own RK4 matrices (stacked, one einsum
+    per term).
+    """
 
     def __init__(self, ps: Sequence[Mapping[str, Any]]):
         self.plants = [build_plant(p) for p in ps]
@@ -86,35 +93,47 @@ class BatchPlant:
         self.vehicle, self.a0, self.b0 = first.vehicle, first.a0, first.b0
         self.a = np.stack([pl.a for pl in self.plants])
         self.b = np.stack([pl.b for pl in self.plants])
-        self.a_q = np.ascontiguousarray(self.a[:, 1, :])
-        self.b_q = np.ascontiguousarray(self.b[:, 1])
         self.iy_ratio = np.array([pl.iy_ratio for pl in self.plants])
+        self.shared = all(np.array_equal(pl.a, first.a) and np.array_equal(pl.b, first.b) for pl in self.plants)
         p = ps[0]
-        self.rk4 = LinearRK4(self.a, period_ns(p["control_rate_hz"]) * 1e-9, p["physics_substeps"])
+        h = period_ns(p["control_rate_hz"]) * 1e-9
+        if self.shared:
+            self.rk4 = LinearRK4(first.a, h, p["physics_substeps"])
+            self.b_step = first.b
+            self.a_t = first.a.T
+        else:
+            self.rk4 = LinearRK4(self.a, h, p["physics_substeps"])
+            self.b_step = self.b
+            self.a_q = np.ascontiguousarray(self.a[:, 1, :])
+            self.b_q = np.ascontiguousarray(self.b[:, 1])
 
     def step(self, x: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Step 4 for all runs: ``x_{k+1}`` from ``x_k``, ``u_k``, ``d_k`` (held)."""
-        return self.rk4.step(x, u[:, None] * self.b + d)
+        return self.rk4.step(x, u[:, None] * self.b_step + d)
 
     def qdot(self, x: np.ndarray, u_held: np.ndarray, d_held: np.ndarray) -> np.ndarray:
         """The true pitch acceleration ``A[1] x + B[1] u + d[1]`` of each run (N,).
 
         Called with ``x_k`` and the input and disturbance held over the last
         period (``u_{k-1}``, ``d_{k-1}``), it is what a rate sensor measures at
-        ``t_k`` before ``u_k`` is applied: the same quantity as
-        :func:`hfv_plant.model.outputs` ``[..., 4]``.
+        ``t_k`` before ``u_k`` is applied: :func:`hfv_plant.model.outputs`
+        ``[..., 4]`` (the same expression when the runs share their model).
         """
+        if self.shared:
+            return (x @ self.a_t + u_held[..., None] * self.b_step + d_held)[..., 1]
         return np.einsum("ij,ij->i", x, self.a_q) + u_held * self.b_q + d_held[:, 1]
 
 
 class BatchDisturbance:
     """``d(t)`` of each run: the scenario's profile with per-run phase (N, 3) and scale (N,).
 
-    Same profile as :func:`hfv_plant.disturbance.disturbance_from_params`,
-    evaluated with ``sin(w t + phi) = sin(w t) cos(phi) + cos(w t) sin(phi)`` so
-    that the sines are computed once per step for all runs and each run costs
-    two multiply-adds (equal to the direct formula to rounding; exactly equal
-    when ``phi = 0``)::
+    When the runs share their phases (N = 1, or ``disturbance_phase`` not
+    varied), ``d(t_k)`` is :class:`hfv_plant.disturbance.Disturbance` called at
+    ``t_k``, as the disturbance node does (times the per-run scale if that
+    varies). With per-run phases it is evaluated with ``sin(w t + phi) =
+    sin(w t) cos(phi) + cos(w t) sin(phi)``, so the sines are computed once
+    per step for all runs and each run costs two multiply-adds (equal to the
+    direct formula to rounding)::
 
         d_n(t) = [t >= start] (s_n bias + sum_j C_nj sin(w_j t) + S_nj cos(w_j t))
         C_nj = s_n amp_j cos(phi_nj),  S_nj = s_n amp_j sin(phi_nj)
@@ -123,14 +142,25 @@ class BatchDisturbance:
     def __init__(self, ps: Sequence[Mapping[str, Any]], t: np.ndarray):
         p = dict(ps[0])
         self.n = len(ps)
+        self.t = t
         self.off = p["disturbance.profile"] == "none" or not p["disturbance.enabled"]
         self.zero = np.zeros((self.n, 3))
         if self.off:
             return
+        phases = np.array([q["disturbance.phase_rad"] for q in ps], dtype=float)  # (N, 3)
+        scales = np.array([q["disturbance_scale"] for q in ps], dtype=float)
+        self.direct = bool(np.all(phases == phases[0]))
+        if self.direct:
+            same_scale = bool(np.all(scales == scales[0]))
+            if not same_scale:
+                p["disturbance_scale"] = 1.0
+            self.profile = disturbance_from_params(p)
+            self.scale = None if same_scale else scales[:, None]
+            return
         p["disturbance_scale"] = 1.0
         prof = disturbance_from_params(p, phase=np.zeros(3))
-        phase = np.array([q["disturbance.phase_rad"] for q in ps], dtype=float)[:, None, :]  # (N, 1, 3)
-        scale = np.array([q["disturbance_scale"] for q in ps], dtype=float)[:, None, None]
+        phase = phases[:, None, :]  # (N, 1, 3)
+        scale = scales[:, None, None]
         amp = scale * prof.amplitude  # (N, K, 3)
         self.c = amp * np.cos(phase)
         self.s = amp * np.sin(phase)
@@ -145,7 +175,12 @@ class BatchDisturbance:
 
     def __call__(self, k: int) -> np.ndarray:
         """``d_k = d(t_k)`` for all runs: (N, 3)."""
-        if self.off or not self.on[k]:
+        if self.off:
+            return self.zero
+        if self.direct:
+            d = self.profile(self.t[k])
+            return np.broadcast_to(d, (self.n, 3)) if self.scale is None else self.scale * d
+        if not self.on[k]:
             return self.zero
         if self.k1:
             return self.bias + self.c * self.sin_wt[k] + self.s * self.cos_wt[k]
@@ -195,7 +230,11 @@ class BatchRun:
             raise ValueError("this batch kept only theta (record='theta')")
         xs, us, ds = self.x[:, i], self.u[:, i], self.d[:, i]
         plant = self.plant.plants[i]
-        y = outputs(xs, us, ds, plant.a, plant.b, plant.vehicle)
+        # measured at t_k with the inputs held over the period before it (none before t_0),
+        # exactly what the plant node publishes on hfv/outputs
+        u_held = np.concatenate([[0.0], us[:-1]])
+        d_held = np.vstack([np.zeros((1, 3)), ds[:-1]])
+        y = outputs(xs, u_held, d_held, plant.a, plant.b, plant.vehicle)
         return Run(dict(self.params[i]), plant.iy_ratio, self.t, xs, us, ds, self.dhat[:, i],
                    self.theta1[:, i], self.theta2[:, i], self.xm[:, i], y, self.r)
 
@@ -255,6 +294,9 @@ def simulate_batch(ps: Sequence[Mapping[str, Any]], *, record: str = "full",
     d_held = np.zeros((nrun, 3))
     for k in range(n + 1):
         d = dist(k)
+        if full and adaptive:  # Theta_k and xm_k: the values u_k is computed with
+            a1, a2, am = law.controller.adaptation()
+            th1[k], th2[k], xm[k] = a1, a2, am
         if needs_qdot:
             u = law.step(x, r, qdot=plant.qdot(x, u_held, d_held))
         else:
@@ -262,9 +304,6 @@ def simulate_batch(ps: Sequence[Mapping[str, Any]], *, record: str = "full",
         theta[k] = x[:, 2]
         if full:
             xs[k], us[k], ds[k], dh[k] = x, u, d, law.dhat
-            if adaptive:
-                a1, a2, am = law.controller.adaptation()
-                th1[k], th2[k], xm[k] = a1, a2, am
         if k < n:
             x = plant.step(x, u, d)
         u_held, d_held = u, d

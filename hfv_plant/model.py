@@ -17,14 +17,14 @@ from .schema import ParamSpec
 DEG_FACTOR = 57.3
 
 VEHICLE_SPECS = (
-    ParamSpec("vehicle.mass_kg", "double", 9295.44, "kg", "vehicle mass m (Table 2)", 0.0, None, low_open=True),
-    ParamSpec("vehicle.iy0_kg_m2", "double", 75673.8, "kg m^2", "nominal pitch inertia Iy0 (Table 2)", 0.0, None, low_open=True),
-    ParamSpec("vehicle.wing_area_m2", "double", 28.87, "m^2", "reference wing area S (Table 2)", 0.0, None, low_open=True),
-    ParamSpec("vehicle.span_m", "double", 9.144, "m", "reference length b (Table 2)", 0.0, None, low_open=True),
-    ParamSpec("vehicle.rho_kg_m3", "double", 1.22, "kg/m^3", "air density rho (Table 2)", 0.0, None, low_open=True),
-    ParamSpec("vehicle.speed_m_s", "double", 5104.41, "m/s", "flight speed V (Table 2; Mach 15)", 0.0, None, low_open=True),
-    ParamSpec("vehicle.gravity_m_s2", "double", 9.806, "m/s^2", "gravity g (Table 2)", 0.0, None, low_open=True),
-    ParamSpec("vehicle.thrust_p0", "double", 15.1, "N", "thrust P0 in Y_alpha (eq. 5)", 0.0, None),
+    ParamSpec("vehicle.mass_kg", "double", 9295.44, "kg", "vehicle mass m (Table 2)", 0.0, 1.0e8, low_open=True),
+    ParamSpec("vehicle.iy0_kg_m2", "double", 75673.8, "kg m^2", "nominal pitch inertia Iy0 (Table 2)", 0.0, 1.0e10, low_open=True),
+    ParamSpec("vehicle.wing_area_m2", "double", 28.87, "m^2", "reference wing area S (Table 2)", 0.0, 1.0e4, low_open=True),
+    ParamSpec("vehicle.span_m", "double", 9.144, "m", "reference length b (Table 2)", 0.0, 1.0e3, low_open=True),
+    ParamSpec("vehicle.rho_kg_m3", "double", 1.22, "kg/m^3", "air density rho (Table 2)", 0.0, 100.0, low_open=True),
+    ParamSpec("vehicle.speed_m_s", "double", 5104.41, "m/s", "flight speed V (Table 2; Mach 15)", 0.0, 1.0e5, low_open=True),
+    ParamSpec("vehicle.gravity_m_s2", "double", 9.806, "m/s^2", "gravity g (Table 2)", 0.0, 100.0, low_open=True),
+    ParamSpec("vehicle.thrust_p0", "double", 15.1, "N", "thrust P0 in Y_alpha (eq. 5)", 0.0, 1.0e9),
     ParamSpec("vehicle.alpha0_deg", "double", 3.25, "deg", "trim angle of attack alpha0", -30.0, 30.0),
     ParamSpec("vehicle.mu_ide_deg", "double", 0.0, "deg", "ideal track inclination mu_ide used by the nominal model", -30.0, 30.0),
     ParamSpec("vehicle.l_xs_m", "double", 0.0, "m", "overload sensor offset from the centre of gravity (Nys)", -50.0, 50.0),
@@ -127,6 +127,8 @@ def state_matrices(vehicle: Vehicle, aero: Aero, *, mu: float | None = None,
         [0.0, 1.0, 0.0],
     ])
     b = np.array([-d.y_de, d.mz_de - d.mz_ad * d.y_de, 0.0])
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError("the vehicle and aerodynamic parameters give a non-finite A or B")
     return a, b
 
 

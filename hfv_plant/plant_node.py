@@ -66,6 +66,9 @@ class PlantNode(ParamNode):
         self.n_steps = step_count(p)
         self.dirty = False
 
+    def check_params(self, p: Mapping[str, Any]) -> None:
+        PlantStepper(build_plant(p), p)  # raises on parameters that give no usable model: rejected
+
     def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
         self.dirty = True
         self.get_logger().info(f"parameters changed ({', '.join(changed)}): effective from the next step")
@@ -99,6 +102,7 @@ class PlantNode(ParamNode):
         self.cmd: dict[int, float] = {}
         self.dist: dict[int, np.ndarray] = {}
         self.saturated = 0
+        self.rt_latest: dict[str, int] = {}
         self.running = True
         self.get_logger().info(
             f"flight starts: {self.n_steps} steps of {self.h_ns} ns, Iy/Iy0 = {self.model.iy_ratio:.4f},"
@@ -110,9 +114,26 @@ class PlantNode(ParamNode):
 
     # -- inputs ------------------------------------------------------------
     def _accept(self, ns: int, topic: str) -> bool:
-        """Lockstep bookkeeping common to both inputs: stale ones are dropped."""
+        """Bookkeeping common to both inputs: stale ones are dropped.
+
+        Lockstep: stale means stamped before the current step. Realtime: the
+        newest input wins however late it is (it is held until the next one);
+        only one older than the last accepted on its topic is dropped, and late
+        ones are counted (``late_<topic>`` on /diagnostics). Dropping every input
+        stamped before the current step would, with a latency above one period,
+        drop them all and fly on zeros.
+        """
         if not self.running:
             return False
+        if self.p["mode"] == "realtime":
+            if ns < self.rt_latest.get(topic, -1):
+                self.diag.count("stale_" + topic.replace("hfv/", ""),
+                                f"dropped out-of-order {topic} stamped {ns * 1e-9:.6f} s")
+                return False
+            self.rt_latest[topic] = ns
+            if ns < self.k * self.h_ns:
+                self.diag.count("late_" + topic.replace("hfv/", ""))
+            return True
         if ns < self.k * self.h_ns:
             self.diag.count("stale_" + topic.replace("hfv/", ""),
                             f"dropped stale {topic} stamped {ns * 1e-9:.6f} s (now at {self.k * self.h_ns * 1e-9:.6f} s)")

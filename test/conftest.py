@@ -30,3 +30,74 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "soak" in item.keywords:
             item.add_marker(skip)
+
+
+# --- ROS tests: a domain of their own per test --------------------------------------
+
+_SESSION_DOMAIN = int(os.environ["ROS_DOMAIN_ID"])
+_domains_used: list[int] = []
+
+
+def _domain_busy(domain_id: int, listen_s: float = 0.3) -> bool:
+    """True when some other ROS node is already on ``domain_id`` (on this machine)."""
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, args=[], domain_id=domain_id)
+    node = None
+    try:
+        node = rclpy.create_node("hfv_test_domain_probe", context=ctx, enable_rosout=False,
+                                 start_parameter_services=False)
+        deadline = time.monotonic() + listen_s
+        while time.monotonic() < deadline:
+            if any(name != "hfv_test_domain_probe" for name, _ in node.get_node_names_and_namespaces()):
+                return True
+            time.sleep(0.05)
+        return False
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def ros_domain(monkeypatch):
+    """This test's own ROS domain, exported as ``ROS_DOMAIN_ID`` with LOCALHOST discovery.
+
+    Each ROS test gets a fresh domain (1..100), so what one test leaves behind
+    (a node process still exiting, a latched announcement) never reaches the
+    next; a domain on which another node already talks (a concurrent session)
+    is skipped. Node processes started by the test inherit both variables.
+    ``HFV_TEST_ROS_DOMAIN_ID`` pins every test to that domain instead.
+    """
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if os.environ.get("HFV_TEST_ROS_DOMAIN_ID"):
+        domain = int(os.environ["HFV_TEST_ROS_DOMAIN_ID"])
+    else:
+        start = _domains_used[-1] if _domains_used else _SESSION_DOMAIN - 1
+        domain = None
+        for i in range(1, 101):
+            candidate = 1 + (start + i - 1) % 100
+            if not _domain_busy(candidate):
+                domain = candidate
+                break
+        if domain is None:
+            pytest.fail("no free ROS domain in 1..100 on this machine")
+        _domains_used.append(domain)
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+    return domain
+
+
+@pytest.fixture
+def ros_context(ros_domain):
+    """An initialised rclpy Context of this test's own (on its own domain); shut down after."""
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, args=[], domain_id=ros_domain)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)

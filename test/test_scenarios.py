@@ -68,14 +68,15 @@ def test_ideal_theta_follows_the_nominal_closed_loop(law):
 
 def test_ideal_adaptation_stays_idle():
     # no uncertainty: xm and x agree to discretisation, Theta barely moves.
-    # Row k of the time series holds xm after step k's update, i.e. xm_{k+1}.
+    # Row k of the time series holds xm_k, the reference-model state u_k used.
     r = run("paper_ideal", "adaptive")
     assert np.max(np.abs(r.theta2 - 1.0)) < 1e-3
     assert np.max(np.abs(r.theta1)) < 1e-3
     peak = np.max(np.abs(r.x), axis=0)
-    shifted = np.max(np.abs(r.xm[:-1] - r.x[1:]), axis=0)
-    assert np.all(shifted < 2e-3 * peak)  # Euler reference model vs RK4 plant: O(h)
-    assert np.max(np.abs(r.xm - r.x), axis=0)[1] > 10 * shifted[1]
+    aligned = np.max(np.abs(r.xm - r.x), axis=0)
+    assert np.all(aligned < 2e-3 * peak)  # Euler reference model vs RK4 plant: O(h)
+    # one step out of alignment is a much larger difference on q: the rows are aligned
+    assert np.max(np.abs(r.xm[:-1] - r.x[1:]), axis=0)[1] > 10 * aligned[1]
 
 
 def test_harsh_hybrid_margins():

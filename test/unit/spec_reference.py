@@ -91,8 +91,8 @@ def reference_run(p, n_steps):
 
     Supports disturbance.profile paper/none (no phases), both observer forms, tanh.
     Returns dict of arrays x (n+1,3), u, dhat, theta1, theta2, xm. Row k holds x_k,
-    u_k, dhat_k and the adaptive state *after* step k's update (Theta_{k+1},
-    xm_{k+1}), which is the convention of the core's time series.
+    u_k, dhat_k and the adaptive state u_k was computed with (Theta_k, xm_k),
+    which is the convention of the core's time series and of hfv/adaptation.
     """
     law = p["law"]
     inversion = "paper_literal" if law == "paper_literal" else "cascade"
@@ -145,6 +145,7 @@ def reference_run(p, n_steps):
         delta = delta + (h / (tau + h)) * ((dhat - dhat_prev) / h - delta)
         dhat_prev = dhat
         un = u_ndi(x, dhat, delta)
+        th1_k, th2_k, xm_k = th1, th2, xm
         if adaptive:
             u = th2 * un + th1 @ x
             e1 = xm - x
@@ -158,9 +159,9 @@ def reference_run(p, n_steps):
         out["x"].append(x)
         out["u"].append(u)
         out["dhat"].append(dhat)
-        out["theta1"].append(th1)
-        out["theta2"].append(th2)
-        out["xm"].append(xm_next)
+        out["theta1"].append(th1_k)
+        out["theta2"].append(th2_k)
+        out["xm"].append(xm_k)
         xm = xm_next
         if observer:
             zdot = b0 * u - ups + (a0 @ x if form == "standard" else 0.0)

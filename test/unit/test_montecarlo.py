@@ -212,3 +212,32 @@ def test_batch_disturbance_is_the_profile(profile):
         d = bd(k)
         for i, p in enumerate(ps):
             np.testing.assert_allclose(d[i], disturbance_from_params(p)(t[k]), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("law", ["hybrid", "indi_observer"])
+def test_single_run_is_the_node_loop_bit_for_bit(law):
+    """simulate() (a batch of one) takes the nodes' arithmetic: PlantStepper, Disturbance(t_k), and for
+    INDI the qdot of hfv_plant.model.outputs with the held input, so a lockstep ROS run can match exactly."""
+    from hfv_control.config import run_parameters
+    from hfv_control.laws import Law, period_ns, reference_from_params
+    from hfv_control.simulator import PlantStepper, step_count
+    from hfv_plant.disturbance import disturbance_from_params
+    from hfv_plant.model import outputs
+
+    p = run_parameters("paper_harsh", law=law, sets={"seed": 3, "duration_s": 0.5,
+                                                      "disturbance.phase_rad": [0.3, 0.2, 0.1]})
+    plant = build_plant(p)
+    law_, stepper, dist = Law(p, plant.a0, plant.b0), PlantStepper(plant, p), disturbance_from_params(p)
+    r, h_ns, n = reference_from_params(p), period_ns(p["control_rate_hz"]), step_count(p)
+    x = np.array([p["x0"]], float)
+    law_.reset(x)
+    u_held, d_held, xs = np.zeros(1), np.zeros((1, 3)), []
+    for k in range(n + 1):
+        qdot = outputs(x, u_held, d_held, plant.a, plant.b, plant.vehicle)[:, 4]
+        u = law_.step(x, r, qdot) if law_.needs_qdot else law_.step(x, r)
+        d = dist((k * h_ns) * 1e-9)
+        xs.append(x[0])
+        if k < n:
+            x = stepper.step(x, u, d)
+        u_held, d_held = u, np.atleast_2d(d)
+    np.testing.assert_array_equal(np.array(xs), simulate(p).x)
