@@ -116,8 +116,12 @@ def read_bag(path: str | Path) -> dict:
         raise BagError(f"{path}: not a rosbag2 directory (no metadata.yaml)")
     try:
         info = yaml.safe_load((path / RUN_FILE).read_text(encoding="utf-8")) if (path / RUN_FILE).is_file() else {}
-    except yaml.YAMLError:
-        raise BagError(f"{path}: {RUN_FILE} is not valid YAML") from None
+    except (yaml.YAMLError, UnicodeDecodeError, OSError):
+        raise BagError(f"{path}: {RUN_FILE} is not readable YAML") from None
+    if info is None:
+        info = {}
+    if not isinstance(info, dict) or not isinstance(info.get("parameters", {}), dict):
+        raise BagError(f"{path}: {RUN_FILE} is not a run description")
     ts = typestore()
     rows: dict[str, list] = {t: [] for t in TOPICS}
     try:
