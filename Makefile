@@ -30,7 +30,7 @@ test: $(STAMP)
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 soak: $(STAMP)
-	$(BIN)/python -m pytest -q -m soak --run-soak
+	$(BIN)/python -m pytest -q -s -m soak --run-soak
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

@@ -39,6 +39,5 @@ setup(
     maintainer_email="hfv-control@example.org",
     description="Hypersonic-vehicle longitudinal simulator with hybrid adaptive NDI control (ROS 2 Jazzy)",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={"console_scripts": CONSOLE_SCRIPTS},
 )

@@ -19,8 +19,9 @@ from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS
 from .laws import Controller, period_ns, reference_from_params
 from .observer_node import RATE_SPECS, nominal_model
 from .parameters import LAW_SPECS, REFERENCE_SPECS
-from .ros_support import (NODE_SPECS, QOS_LOOP, TOPIC_ADAPTATION, TOPIC_ELEVATOR, TOPIC_ESTIMATE, TOPIC_REFERENCE,
-                          TOPIC_STATE, ParamNode, ReadyAnnouncer, finite, ns_of, run_node, set_stamp)
+from .ros_support import (NODE_SPECS, QOS_LOOP, QOS_LOOP_OUT, TOPIC_ADAPTATION, TOPIC_ELEVATOR, TOPIC_ESTIMATE,
+                          TOPIC_REFERENCE, TOPIC_STATE, ParamNode, ReadyAnnouncer, finite, parse_vector3_stamped,
+                          run_node, set_stamp)
 
 SPECS = VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + REFERENCE_SPECS + LAW_SPECS + NODE_SPECS
 ADAPTATION_LABEL = "t,theta1_alpha,theta1_q,theta1_theta,theta2,xm_alpha,xm_q,xm_theta"
@@ -38,10 +39,11 @@ class ControllerNode(ParamNode):
 
     def __init__(self, **kwargs):
         super().__init__("controller", SPECS, **kwargs)
-        self.pub_cmd = self.create_publisher(JointState, TOPIC_ELEVATOR, QOS_LOOP)
-        self.pub_adapt = self.create_publisher(Float64MultiArray, TOPIC_ADAPTATION, QOS_LOOP)
-        self.sub_state = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP)
-        self.sub_est = self.create_subscription(Vector3Stamped, TOPIC_ESTIMATE, self.on_estimate, QOS_LOOP)
+        self.pub_cmd = self.create_publisher(JointState, TOPIC_ELEVATOR, QOS_LOOP_OUT)
+        self.pub_adapt = self.create_publisher(Float64MultiArray, TOPIC_ADAPTATION, QOS_LOOP_OUT)
+        # raw: see ros_support.parse_vector3_stamped
+        self.sub_state = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP, raw=True)
+        self.sub_est = self.create_subscription(Vector3Stamped, TOPIC_ESTIMATE, self.on_estimate, QOS_LOOP, raw=True)
         self.create_subscription(Vector3Stamped, TOPIC_REFERENCE, self.on_reference, QOS_LOOP)
         self.ctrl = self.pending
         self.h_ns = period_ns(self.p["control_rate_hz"])
@@ -94,9 +96,8 @@ class ControllerNode(ParamNode):
             return
         self.r = r
 
-    def on_state(self, msg: Vector3Stamped) -> None:
-        ns = ns_of(msg.header.stamp)
-        v = msg.vector
+    def on_state(self, raw: bytes) -> None:
+        ns, v = parse_vector3_stamped(raw)
         if ns == 0:
             self.k_ns = 0
             self.states.clear()
@@ -106,14 +107,13 @@ class ControllerNode(ParamNode):
             return
         if self.p["mode"] == "realtime":
             self.k_ns = ns
-        self.states[ns] = np.array([[v.x, v.y, v.z]])
+        self.states[ns] = np.array([v])
         self.pump()
 
-    def on_estimate(self, msg: Vector3Stamped) -> None:
-        ns = ns_of(msg.header.stamp)
-        v = msg.vector
-        dhat = np.array([[v.x, v.y, v.z]])
-        if not np.all(np.isfinite(dhat)):
+    def on_estimate(self, raw: bytes) -> None:
+        ns, v = parse_vector3_stamped(raw)
+        dhat = np.array([v])
+        if not finite(v):
             self.diag.count("rejected_estimates", f"rejected non-finite estimate stamped {ns * 1e-9:.6f} s:"
                             " holding the last good one")
             dhat = self.dhat_latest

@@ -6,6 +6,7 @@ by stamp: a state k+1 that arrives before command k waits in a buffer.
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
 import numpy as np
@@ -17,8 +18,9 @@ from hfv_plant.parameters import RUN_SPECS
 
 from .laws import observer_from_params, period_ns
 from .parameters import OBSERVER_SPECS
-from .ros_support import (NODE_SPECS, QOS_LOOP, TOPIC_ELEVATOR, TOPIC_ESTIMATE, TOPIC_STATE, ParamNode,
-                          ReadyAnnouncer, finite, ns_of, run_node, set_stamp)
+from .ros_support import (NODE_SPECS, QOS_LOOP, QOS_LOOP_OUT, TOPIC_ELEVATOR, TOPIC_ESTIMATE, TOPIC_STATE, ParamNode,
+                          ReadyAnnouncer, finite, parse_joint_state_position, parse_vector3_stamped, run_node,
+                          set_stamp)
 
 RATE_SPECS = tuple(s for s in RUN_SPECS if s.name == "control_rate_hz")
 SPECS = VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + OBSERVER_SPECS + NODE_SPECS
@@ -34,9 +36,10 @@ class ObserverNode(ParamNode):
 
     def __init__(self, **kwargs):
         super().__init__("observer", SPECS, **kwargs)
-        self.pub = self.create_publisher(Vector3Stamped, TOPIC_ESTIMATE, QOS_LOOP)
-        self.sub_state = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP)
-        self.sub_cmd = self.create_subscription(JointState, TOPIC_ELEVATOR, self.on_command, QOS_LOOP)
+        self.pub = self.create_publisher(Vector3Stamped, TOPIC_ESTIMATE, QOS_LOOP_OUT)
+        # raw: see ros_support.parse_vector3_stamped
+        self.sub_state = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP, raw=True)
+        self.sub_cmd = self.create_subscription(JointState, TOPIC_ELEVATOR, self.on_command, QOS_LOOP, raw=True)
         self.obs = self.pending
         self.h_ns = period_ns(self.p["control_rate_hz"])
         self.states: dict[int, np.ndarray] = {}
@@ -64,10 +67,9 @@ class ObserverNode(ParamNode):
             self.obs = self.pending
             self.h_ns = period_ns(self.p["control_rate_hz"])
 
-    def on_state(self, msg: Vector3Stamped) -> None:
-        ns = ns_of(msg.header.stamp)
-        v = msg.vector
-        x = np.array([[v.x, v.y, v.z]])
+    def on_state(self, raw: bytes) -> None:
+        ns, v = parse_vector3_stamped(raw)
+        x = np.array([v])
         if ns == 0:
             self._swap_pending()
             self.obs.reset(x)
@@ -83,11 +85,11 @@ class ObserverNode(ParamNode):
         self.states[ns] = x
         self.pump()
 
-    def on_command(self, msg: JointState) -> None:
-        ns = ns_of(msg.header.stamp)
-        u = float(msg.position[0]) if len(msg.position) == 1 else float("nan")
-        if not np.isfinite(u):
-            self.diag.count("rejected_commands", f"rejected elevator command {list(msg.position)!r}"
+    def on_command(self, raw: bytes) -> None:
+        ns, position = parse_joint_state_position(raw)
+        u = position[0] if len(position) == 1 else float("nan")
+        if not math.isfinite(u):
+            self.diag.count("rejected_commands", f"rejected elevator command {list(position)!r}"
                             f" stamped {ns * 1e-9:.6f} s: using the last good one")
             u = self.u_latest
         self.u_latest = u

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import sys
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -29,6 +30,16 @@ from hfv_plant.schema import ParameterError, ParamSpec, Schema  # noqa: E402
 #: volatile; slack for early arrivals across processes and for a fast replay.
 QOS_LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+#: What the loop's publishers offer (QOS_LOOP's readers match it). Deep and
+#: transient-local so that a passive reader in another process (the runner's
+#: collector, a recorder) misses nothing: a reader matched a few steps after the
+#: first publish gets those from the history, and a sample the transport dropped
+#: while that reader's process was starved can still be repaired ~seconds later
+#: (at depth 100 a repair came too late and a multiprocess run lost ~50 steps in
+#: one run out of four on a loaded 2-core machine). The loop nodes' own readers
+#: are volatile: they never replay old steps.
+QOS_LOOP_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Announcements (ready, done): late joiners still get the last one.
 QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -256,7 +267,80 @@ class Diagnostics:
 
 
 def finite(values: Iterable[float]) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))
+
+
+# --- incoming loop messages, raw ---------------------------------------------------------
+#
+# The loop's subscriptions are raw (``raw=True``): rclpy building a message object
+# costs about as much as everything else a delivery costs (a 13-hop ring: ~1,000
+# laps/s with message objects, ~2,000 raw, here), and a node needs only the stamp
+# and three or one doubles. Little-endian CDR (what every RMW here sends) is read
+# by these few lines; anything else goes through ``rclpy.serialization``.
+# Offsets are relative to the data after the 4-byte encapsulation header, to
+# which CDR aligns.
+
+_CDR_LE = b"\x00\x01"
+
+
+def _align(r: int, n: int) -> int:
+    return (r + n - 1) // n * n
+
+
+def _cdr_header(b: bytes) -> tuple[int, int]:
+    """``(stamp ns, offset after frame_id)`` of a message that starts with a std_msgs/Header."""
+    sec, nsec, slen = struct.unpack_from("<iII", b, 4)
+    return sec * 1_000_000_000 + nsec, 12 + slen
+
+
+def parse_vector3_stamped(b: bytes) -> tuple[int, tuple[float, float, float]]:
+    """geometry_msgs/Vector3Stamped bytes -> ``(stamp ns, (x, y, z))``."""
+    if b[:2] != _CDR_LE:
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.serialization import deserialize_message
+        m = deserialize_message(b, Vector3Stamped)
+        return ns_of(m.header.stamp), (m.vector.x, m.vector.y, m.vector.z)
+    ns, r = _cdr_header(b)
+    return ns, struct.unpack_from("<3d", b, 4 + _align(r, 8))
+
+
+def parse_joint_state_position(b: bytes) -> tuple[int, tuple[float, ...]]:
+    """sensor_msgs/JointState bytes -> ``(stamp ns, position)``."""
+    if b[:2] != _CDR_LE:
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+        m = deserialize_message(b, JointState)
+        return ns_of(m.header.stamp), tuple(m.position)
+    ns, r = _cdr_header(b)
+    r = _align(r, 4)
+    (names,) = struct.unpack_from("<I", b, 4 + r)
+    r += 4
+    for _ in range(names):
+        r = _align(r, 4)
+        (slen,) = struct.unpack_from("<I", b, 4 + r)
+        r += 4 + slen
+    r = _align(r, 4)
+    (npos,) = struct.unpack_from("<I", b, 4 + r)
+    r = _align(r + 4, 8) if npos else r + 4
+    return ns, struct.unpack_from(f"<{npos}d", b, 4 + r)
+
+
+def parse_float64_multi_array(b: bytes) -> tuple[float, ...]:
+    """std_msgs/Float64MultiArray bytes -> ``data``."""
+    if b[:2] != _CDR_LE:
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import Float64MultiArray
+        return tuple(deserialize_message(b, Float64MultiArray).data)
+    (ndim,) = struct.unpack_from("<I", b, 4)
+    r = 4
+    for _ in range(ndim):
+        r = _align(r, 4)
+        (slen,) = struct.unpack_from("<I", b, 4 + r)
+        r = _align(r + 4 + slen, 4) + 8  # label, size, stride
+    r = _align(r, 4) + 4  # data_offset
+    (n,) = struct.unpack_from("<I", b, 4 + r)
+    r = _align(r + 4, 8) if n else r + 4
+    return struct.unpack_from(f"<{n}d", b, 4 + r)
 
 
 def make_executor(context=None):

@@ -10,7 +10,6 @@ import json
 import os
 import shutil
 import signal
-import struct
 import subprocess
 import sys
 import tempfile
@@ -27,19 +26,23 @@ from geometry_msgs.msg import Vector3Stamped  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.task import Future  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 
 from .laws import LAWS, period_ns  # noqa: E402
 from .ros_support import (QOS_LATCHED, TOPIC_ADAPTATION, TOPIC_DISTURBANCE, TOPIC_DONE, TOPIC_ELEVATOR,  # noqa: E402
-                          TOPIC_ESTIMATE, TOPIC_OUTPUTS, TOPIC_STATE, ReadyAnnouncer, make_executor, ns_of)
+                          TOPIC_ESTIMATE, TOPIC_OUTPUTS, TOPIC_STATE, ReadyAnnouncer, make_executor, ns_of,
+                          parse_float64_multi_array, parse_joint_state_position, parse_vector3_stamped)
 from .simulator import Run, build_plant, step_count  # noqa: E402
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
-#: The collector must never lose a message, even when it falls behind (keep all it is sent).
+#: The collector must never lose a message, even when it falls behind: keep all it is
+#: sent, and get from the publishers' history (ros_support.QOS_LOOP_OUT) what they sent
+#: before this reader matched them.
 QOS_RECORD = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 NODE_EXECUTABLES = ("plant", "disturbance_injector", "observer", "controller")
 
@@ -71,52 +74,6 @@ def install_stop_handlers() -> None:
         _signal.signal(sig, request_stop)
 
 
-def _align(r: int, n: int) -> int:
-    return (r + n - 1) // n * n
-
-
-def _cdr_header(b: bytes) -> tuple[int, int]:
-    """``(stamp ns, offset after frame_id)`` of a little-endian CDR message starting with a Header.
-
-    Offsets are relative to the data after the 4-byte encapsulation (CDR aligns to those).
-    """
-    sec, nsec, slen = struct.unpack_from("<iII", b, 4)
-    return sec * 1_000_000_000 + nsec, 12 + slen
-
-
-def parse_vector3_stamped(b: bytes) -> tuple[int, tuple[float, float, float]]:
-    ns, r = _cdr_header(b)
-    return ns, struct.unpack_from("<3d", b, 4 + _align(r, 8))
-
-
-def parse_joint_state_position(b: bytes) -> tuple[int, tuple[float, ...]]:
-    ns, r = _cdr_header(b)
-    r = _align(r, 4)
-    (names,) = struct.unpack_from("<I", b, 4 + r)
-    r += 4
-    for _ in range(names):
-        r = _align(r, 4)
-        (slen,) = struct.unpack_from("<I", b, 4 + r)
-        r += 4 + slen
-    r = _align(r, 4)
-    (npos,) = struct.unpack_from("<I", b, 4 + r)
-    r = _align(r + 4, 8) if npos else r + 4
-    return ns, struct.unpack_from(f"<{npos}d", b, 4 + r)
-
-
-def parse_float64_multi_array(b: bytes) -> tuple[float, ...]:
-    (ndim,) = struct.unpack_from("<I", b, 4)
-    r = 4
-    for _ in range(ndim):
-        r = _align(r, 4)
-        (slen,) = struct.unpack_from("<I", b, 4 + r)
-        r = _align(r + 4 + slen, 4) + 8  # label, size, stride
-    r = _align(r, 4) + 4  # data_offset
-    (n,) = struct.unpack_from("<I", b, 4 + r)
-    r = _align(r + 4, 8) if n else r + 4
-    return struct.unpack_from(f"<{n}d", b, 4 + r)
-
-
 class Collector(Node):
     """Records the loop topics of one run; :meth:`unpack` fills arrays indexed by step.
 
@@ -124,9 +81,8 @@ class Collector(Node):
     buffers' ``append``: during the run the collector only keeps the serialized
     bytes, so it costs the loop almost nothing (rclpy's message construction is
     some 30 us a message here, and the collector takes 6 of the 13 deliveries of
-    a step). The bytes are decoded afterwards; little-endian CDR (what every
-    RMW here sends) by a small parser of the three layouts, anything else by
-    ``rclpy.serialization``.
+    a step). The bytes are decoded between executor slices and at the end
+    (``ros_support.parse_*``), so memory stays flat however long the flight.
     """
 
     TOPICS = ((TOPIC_STATE, Vector3Stamped), (TOPIC_ELEVATOR, JointState), (TOPIC_DISTURBANCE, Vector3Stamped),
@@ -145,7 +101,11 @@ class Collector(Node):
         self.adapt = np.full((n, 7), np.nan)
         self.y = np.full((n, 7), np.nan)
         self.raw: dict[str, list[bytes]] = {topic: [] for topic, _ in self.TOPICS}
+        self.decoded: dict[str, int] = {topic: 0 for topic, _ in self.TOPICS}
         self.done: dict | None = None
+        self.finished = Future()  # the plant's 'done' report arrived
+        self.slice: Future | None = None  # _wait's current slice: ends on a tick or on 'done'
+        self._tick_timer = None
         subs = [self.create_subscription(mtype, topic, self.raw[topic].append, QOS_RECORD, raw=True)
                 for topic, mtype in self.TOPICS]
         self.create_subscription(String, TOPIC_DONE, self.on_done, QOS_LATCHED)
@@ -154,33 +114,30 @@ class Collector(Node):
     @property
     def counts(self) -> dict[str, int]:
         """Messages received so far (progress, completeness)."""
-        return {"state": len(self.raw[TOPIC_STATE]), "cmd": len(self.raw[TOPIC_ELEVATOR])}
+        return {"state": self.decoded[TOPIC_STATE] + len(self.raw[TOPIC_STATE]),
+                "cmd": self.decoded[TOPIC_ELEVATOR] + len(self.raw[TOPIC_ELEVATOR])}
 
     def _k(self, ns: int) -> int | None:
         k = ns // self.h_ns
         return k if 0 <= k < self.n else None
 
-    @staticmethod
-    def _decode(mtype, b: bytes):
-        from rclpy.serialization import deserialize_message
-        m = deserialize_message(b, mtype)
-        if mtype is Float64MultiArray:
-            return tuple(m.data)
-        ns = ns_of(m.header.stamp)
-        if mtype is JointState:
-            return ns, tuple(m.position)
-        return ns, (m.vector.x, m.vector.y, m.vector.z)
-
     def unpack(self) -> None:
-        """Decode what was received into ``x, u, d, dhat, adapt, y`` (steps never received stay NaN)."""
+        """Decode what was received so far into ``x, u, d, dhat, adapt, y`` and drop the bytes.
+
+        Steps never received stay NaN. Safe to call repeatedly during the run.
+        """
         parsers = {Vector3Stamped: parse_vector3_stamped, JointState: parse_joint_state_position,
                    Float64MultiArray: parse_float64_multi_array}
         vec = {TOPIC_STATE: self.x, TOPIC_DISTURBANCE: self.d, TOPIC_ESTIMATE: self.dhat}
         arr = {TOPIC_ADAPTATION: self.adapt, TOPIC_OUTPUTS: self.y}
         for topic, mtype in self.TOPICS:
             parse = parsers[mtype]
-            for b in self.raw[topic]:
-                m = parse(b) if b[:2] == b"\x00\x01" else self._decode(mtype, b)
+            buf = self.raw[topic]  # the subscription appends to this very list: empty it in place
+            pending = buf.copy()
+            buf.clear()
+            self.decoded[topic] += len(pending)
+            for b in pending:
+                m = parse(b)
                 if mtype is Float64MultiArray:
                     k = self._k(int(round(m[0] * 1e9)))
                     if k is not None:
@@ -197,6 +154,24 @@ class Collector(Node):
 
     def on_done(self, m):
         self.done = json.loads(m.data)
+        if not self.finished.done():
+            self.finished.set_result(self.done)
+        self.end_slice()
+
+    def end_slice(self) -> None:
+        if self.slice is not None and not self.slice.done():
+            self.slice.set_result(True)
+
+    def spin_slice(self, executor, slice_s: float) -> None:
+        """Let ``executor`` run on its own until a timer tick (every ``slice_s``) or 'done'.
+
+        ``spin_until_future_complete``'s own timeout does not end it while events
+        keep coming (lockstep always has one), so a timer of this node ends it.
+        """
+        if self._tick_timer is None:
+            self._tick_timer = self.create_timer(slice_s, self.end_slice)
+        self.slice = Future()
+        executor.spin_until_future_complete(self.slice, timeout_sec=10 * slice_s)
 
     def complete(self) -> bool:
         c = self.counts
@@ -238,7 +213,16 @@ def _result(p: Mapping[str, Any], c: Collector) -> Run:
 
 
 def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float, progress: bool,
-          alive=lambda: True) -> None:
+          alive=lambda: True, slice_s: float = 0.0) -> None:
+    """Spin until the collector has the whole run (or raise RunError).
+
+    ``slice_s`` > 0 (the in-process loop, where this thread runs every node):
+    while stepping, the executor runs on its own for that long per call
+    (``spin_until_future_complete`` with a timeout) instead of returning to this
+    loop after every callback: one step is 13 callbacks, and this loop's checks
+    cost about as much as one of them. Not across processes: there this thread
+    is mostly idle, and EventsExecutor's spin busy-waits when idle.
+    """
     deadline = time.monotonic() + timeout_s
     state = {"last": time.monotonic(), "shown": False}
     t_end = p["duration_s"]
@@ -250,7 +234,13 @@ def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float
         if t_first is None and collector.counts["state"]:
             t_first = time.monotonic()
         try:
-            executor.spin_once(timeout_sec=0.05)
+            if slice_s > 0.0 and t_first is not None and not collector.finished.done():
+                collector.spin_slice(executor, slice_s)
+                collector.unpack()
+            else:
+                executor.spin_once(timeout_sec=0.05)
+                if len(collector.raw[TOPIC_STATE]) >= 2000:
+                    collector.unpack()
         except (KeyboardInterrupt, ExternalShutdownException, RuntimeError):
             if not (_stop_requested or not collector.context.ok()):
                 raise
@@ -328,7 +318,7 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
         for n in nodes:
             ex.add_node(n)
         try:
-            _wait(ex, collector, p, timeout_s, progress)
+            _wait(ex, collector, p, timeout_s, progress, slice_s=0.1)
         finally:
             ex.shutdown()
         if inspect is not None:

@@ -5,8 +5,9 @@ from typing import Any, Mapping
 
 from geometry_msgs.msg import Vector3Stamped
 
-from hfv_control.ros_support import (NODE_SPECS, QOS_LATCHED, QOS_LOOP, TOPIC_DISTURBANCE, TOPIC_READY,
-                                     TOPIC_STATE, ParamNode, ReadyAnnouncer, ns_of, run_node)
+from hfv_control.ros_support import (NODE_SPECS, QOS_LATCHED, QOS_LOOP, QOS_LOOP_OUT, TOPIC_DISTURBANCE,
+                                     TOPIC_READY, TOPIC_STATE, ParamNode, ReadyAnnouncer, parse_vector3_stamped,
+                                     run_node, set_stamp)
 from hfv_plant.disturbance import DISTURBANCE_SPECS, disturbance_from_params
 
 SPECS = DISTURBANCE_SPECS + NODE_SPECS
@@ -17,8 +18,8 @@ class DisturbanceInjector(ParamNode):
 
     def __init__(self, **kwargs):
         super().__init__("disturbance_injector", SPECS, **kwargs)
-        self.pub = self.create_publisher(Vector3Stamped, TOPIC_DISTURBANCE, QOS_LOOP)
-        self.sub = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP)
+        self.pub = self.create_publisher(Vector3Stamped, TOPIC_DISTURBANCE, QOS_LOOP_OUT)
+        self.sub = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP, raw=True)
         self.profile = disturbance_from_params(self.p)
         self.msg = Vector3Stamped()
         self.ready = ReadyAnnouncer(self, lambda: self.sub.get_publisher_count() >= 1
@@ -28,11 +29,11 @@ class DisturbanceInjector(ParamNode):
         self.profile = disturbance_from_params(self.p)
         self.get_logger().info(f"disturbance changed ({', '.join(changed)})")
 
-    def on_state(self, msg: Vector3Stamped) -> None:
-        ns = ns_of(msg.header.stamp)
+    def on_state(self, raw: bytes) -> None:
+        ns, _ = parse_vector3_stamped(raw)
         d = self.profile(ns * 1e-9)
         out = self.msg
-        out.header.stamp = msg.header.stamp
+        set_stamp(out.header.stamp, ns)
         out.vector.x, out.vector.y, out.vector.z = d.tolist()
         self.pub.publish(out)
 

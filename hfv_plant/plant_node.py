@@ -20,9 +20,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from hfv_control.laws import period_ns
-from hfv_control.ros_support import (NODE_SPECS, QOS_LATCHED, QOS_LATCHED_LISTEN, QOS_LOOP, TOPIC_CLOCK, TOPIC_DISTURBANCE,
-                                     TOPIC_DONE, TOPIC_ELEVATOR, TOPIC_OUTPUTS, TOPIC_READY, TOPIC_STATE,
-                                     ParamNode, finite, ns_of, run_node, set_stamp)
+from hfv_control.ros_support import (NODE_SPECS, QOS_LATCHED, QOS_LATCHED_LISTEN, QOS_LOOP, QOS_LOOP_OUT,
+                                     TOPIC_CLOCK, TOPIC_DISTURBANCE, TOPIC_DONE, TOPIC_ELEVATOR, TOPIC_OUTPUTS,
+                                     TOPIC_READY, TOPIC_STATE, ParamNode, finite, parse_joint_state_position,
+                                     parse_vector3_stamped, run_node, set_stamp)
 from hfv_control.simulator import PlantStepper, build_plant, step_count
 from hfv_plant.model import AERO_SPECS, OUTPUT_LABELS, VEHICLE_SPECS, outputs
 from hfv_plant.parameters import PLANT_NODE_SPECS, RUN_SPECS, UNCERTAINTY_SPECS
@@ -37,12 +38,14 @@ class PlantNode(ParamNode):
 
     def __init__(self, **kwargs):
         super().__init__("plant", SPECS, **kwargs)
-        self.pub_state = self.create_publisher(Vector3Stamped, TOPIC_STATE, QOS_LOOP)
-        self.pub_out = self.create_publisher(Float64MultiArray, TOPIC_OUTPUTS, QOS_LOOP)
-        self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, QOS_LOOP)
+        self.pub_state = self.create_publisher(Vector3Stamped, TOPIC_STATE, QOS_LOOP_OUT)
+        self.pub_out = self.create_publisher(Float64MultiArray, TOPIC_OUTPUTS, QOS_LOOP_OUT)
+        self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, QOS_LOOP_OUT)
         self.pub_done = self.create_publisher(String, TOPIC_DONE, QOS_LATCHED)
-        self.sub_cmd = self.create_subscription(JointState, TOPIC_ELEVATOR, self.on_command, QOS_LOOP)
-        self.sub_dist = self.create_subscription(Vector3Stamped, TOPIC_DISTURBANCE, self.on_disturbance, QOS_LOOP)
+        # raw: see ros_support.parse_vector3_stamped
+        self.sub_cmd = self.create_subscription(JointState, TOPIC_ELEVATOR, self.on_command, QOS_LOOP, raw=True)
+        self.sub_dist = self.create_subscription(Vector3Stamped, TOPIC_DISTURBANCE, self.on_disturbance, QOS_LOOP,
+                                                 raw=True)
         self.create_subscription(String, TOPIC_READY, self.on_ready, QOS_LATCHED_LISTEN)
         self.ready: set[str] = set()
         self.finished = Future()
@@ -140,29 +143,28 @@ class PlantNode(ParamNode):
             return False
         return True
 
-    def on_command(self, msg: JointState) -> None:
-        ns = ns_of(msg.header.stamp)
+    def on_command(self, raw: bytes) -> None:
+        ns, position = parse_joint_state_position(raw)
         if not self._accept(ns, TOPIC_ELEVATOR):
             return
-        if len(msg.position) != 1 or not finite(msg.position):
-            self.diag.count("rejected_commands", f"rejected elevator command {list(msg.position)!r} stamped"
+        if len(position) != 1 or not finite(position):
+            self.diag.count("rejected_commands", f"rejected elevator command {list(position)!r} stamped"
                             f" {ns * 1e-9:.6f} s (need one finite value): holding the last good one")
             value = float(self.u_last[0])
         else:
-            value = float(msg.position[0])
+            value = position[0]
         if self.p["mode"] == "realtime":
             self.u_last = np.array([value])
             return
         self.cmd[ns] = value
         self.advance()
 
-    def on_disturbance(self, msg: Vector3Stamped) -> None:
-        ns = ns_of(msg.header.stamp)
+    def on_disturbance(self, raw: bytes) -> None:
+        ns, v = parse_vector3_stamped(raw)
         if not self._accept(ns, TOPIC_DISTURBANCE):
             return
-        v = msg.vector
-        d = np.array([[v.x, v.y, v.z]])
-        if not np.all(np.isfinite(d)):
+        d = np.array([v])
+        if not finite(v):
             self.diag.count("rejected_disturbances", f"rejected non-finite disturbance stamped {ns * 1e-9:.6f} s:"
                             " holding the last good one")
             d = self.d_last
@@ -216,9 +218,10 @@ class PlantNode(ParamNode):
         """``x_k`` and the outputs measured at ``t_k`` (with the inputs held over the last period)."""
         ns = self.k * self.h_ns
         self.progress_wall = time.monotonic()
-        m = self._msg_clock
-        set_stamp(m.clock, ns)
-        self.pub_clock.publish(m)
+        if self.pub_clock.get_subscription_count():  # nobody in the loop listens; a recorder or rviz may
+            m = self._msg_clock
+            set_stamp(m.clock, ns)
+            self.pub_clock.publish(m)
         y = outputs(self.x, u, d, self.model.a, self.model.b, self.model.vehicle)[0]
         o = self._msg_out
         o.data = [ns * 1e-9, *y.tolist()]

@@ -1,0 +1,132 @@
+"""Non-finite inputs and lockstep timeouts: held values and /diagnostics (issue 3).
+
+The controller and the plant are spun alone here, fed by a test node that plays
+the rest of the loop step by step, so each message is the one the test chose.
+"""
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from hfv_control import runner
+from hfv_control.controller_node import ControllerNode
+from hfv_control.laws import period_ns
+from hfv_control.ros_support import (QOS_LOOP, TOPIC_DISTURBANCE, TOPIC_ELEVATOR, TOPIC_ESTIMATE, TOPIC_STATE,
+                                     ns_of, set_stamp)
+from hfv_control.simulator import PlantStepper, build_plant
+from hfv_plant.plant_node import PlantNode
+from hfv_plant import plant_node
+
+from rosutil import DiagnosticsListener, SilentInjector, harsh, make_executor_with, spin_until
+
+NAN = float("nan")
+
+
+class Feeder(Node):
+    """Publishes states/estimates or commands/disturbances; keeps what comes back."""
+
+    def __init__(self, context):
+        super().__init__("feeder", context=context, enable_rosout=False, start_parameter_services=False)
+        self.pub_state = self.create_publisher(Vector3Stamped, TOPIC_STATE, QOS_LOOP)
+        self.pub_est = self.create_publisher(Vector3Stamped, TOPIC_ESTIMATE, QOS_LOOP)
+        self.pub_cmd = self.create_publisher(JointState, TOPIC_ELEVATOR, QOS_LOOP)
+        self.pub_dist = self.create_publisher(Vector3Stamped, TOPIC_DISTURBANCE, QOS_LOOP)
+        self.cmds: dict[int, list[float]] = {}
+        self.states: dict[int, tuple[float, float, float]] = {}
+        self.create_subscription(JointState, TOPIC_ELEVATOR, lambda m: self.cmds.__setitem__(
+            ns_of(m.header.stamp), list(m.position)), QOS_LOOP)
+        self.create_subscription(Vector3Stamped, TOPIC_STATE, lambda m: self.states.__setitem__(
+            ns_of(m.header.stamp), (m.vector.x, m.vector.y, m.vector.z)), QOS_LOOP)
+
+    @staticmethod
+    def vec(ns: int, v) -> Vector3Stamped:
+        m = Vector3Stamped()
+        set_stamp(m.header.stamp, ns)
+        m.vector.x, m.vector.y, m.vector.z = (float(a) for a in v)
+        return m
+
+    def cmd(self, ns: int, u: float) -> None:
+        m = JointState(name=["elevator"], position=[u])
+        set_stamp(m.header.stamp, ns)
+        self.pub_cmd.publish(m)
+
+
+def test_controller_holds_the_last_good_command_on_a_nan_state(ros_context):
+    p = harsh(1.0)
+    h = period_ns(p["control_rate_hz"])
+    ctrl = ControllerNode(context=ros_context, enable_rosout=False,
+                          parameter_overrides=runner.node_parameters(ControllerNode_specs(), p))
+    feeder, diag = Feeder(ros_context), DiagnosticsListener(ros_context)
+    ex = make_executor_with(ros_context, [ctrl, feeder, diag])
+    spin_until(ex, lambda: ctrl.endpoints_matched() and ctrl.sub_est.get_publisher_count() >= 1
+               and feeder.pub_state.get_subscription_count() >= 1, what="matching")
+
+    def step(k, x, dhat):
+        feeder.pub_state.publish(feeder.vec(k * h, x))
+        feeder.pub_est.publish(feeder.vec(k * h, dhat))
+        spin_until(ex, lambda: k * h in feeder.cmds, what=f"command {k}")
+        return feeder.cmds[k * h]
+
+    u0 = step(0, (0.01, 0.0, 0.0), (0.0, 0.0, 0.0))
+    u1 = step(1, (NAN, 0.0, 0.0), (0.0, 0.0, 0.0))  # a NaN state
+    u2 = step(2, (0.0, math.inf, 0.0), (0.0, 0.0, 0.0))  # an infinite one
+    u3 = step(3, (0.01, 0.001, 0.001), (NAN, 0.0, 0.0))  # a good state, a NaN estimate
+    for u in (u0, u1, u2, u3):
+        assert len(u) == 1 and math.isfinite(u[0])
+    assert u1 == u0 and u2 == u0, "the last good command is held"
+    assert u3 != u0, "a good state with a bad estimate still steps (the last good estimate is held)"
+    values = diag.wait_for(ex, "controller", "rejected_states", publish=ctrl.diag.publish)
+    assert values == "2"
+    assert diag.values["controller"]["rejected_estimates"] == "1"
+    st = diag.status["controller"]
+    assert st.level[0] >= 1 and "non-finite" in st.message
+
+
+def ControllerNode_specs():
+    from hfv_control import controller_node
+    return controller_node.SPECS
+
+
+def test_plant_rejects_a_non_finite_command_and_holds_the_last_good_one(ros_context):
+    p = harsh(1.0, **{"autostart": False, "x0": [0.01, 0.0, 0.02]})
+    h = period_ns(p["control_rate_hz"])
+    plant = PlantNode(context=ros_context, enable_rosout=False,
+                      parameter_overrides=runner.node_parameters(plant_node.SPECS, p))
+    feeder, diag = Feeder(ros_context), DiagnosticsListener(ros_context)
+    ex = make_executor_with(ros_context, [plant, feeder, diag])
+    spin_until(ex, lambda: plant.pub_state.get_subscription_count() >= 1 and plant.sub_cmd.get_publisher_count() >= 1
+               and plant.sub_dist.get_publisher_count() >= 1 and feeder.pub_cmd.get_subscription_count() >= 1,
+               what="matching")
+    plant.start()
+    spin_until(ex, lambda: 0 in feeder.states, what="state 0")
+    stepper = PlantStepper(build_plant(p), p)
+    d = (0.0, 0.01, 0.0)
+    sent = [0.02, NAN, math.inf, -0.01]
+    applied = [0.02, 0.02, 0.02, -0.01]  # what the plant must integrate with
+    for k, u in enumerate(sent):
+        feeder.cmd(k * h, u)
+        feeder.pub_dist.publish(feeder.vec(k * h, d))
+        spin_until(ex, lambda: (k + 1) * h in feeder.states, what=f"state {k + 1}")
+        x_k = np.array([feeder.states[k * h]])
+        expected = stepper.step(x_k, np.array([applied[k]]), np.array([d]))[0]
+        assert np.all(np.isfinite(feeder.states[(k + 1) * h]))
+        assert np.array_equal(np.array(feeder.states[(k + 1) * h]), expected), f"step {k}"
+    assert diag.wait_for(ex, "plant", "rejected_commands", publish=plant.diag.publish) == "2"
+    assert "holding the last good one" in diag.status["plant"].message
+
+
+def test_lockstep_timeout_names_the_missing_topic(ros_domain):
+    """No disturbance ever comes (an injector that never publishes): the run ends and says which."""
+    p = harsh(1.0, **{"step_timeout_s": 0.5, "lockstep.on_timeout": "end"})
+    with pytest.raises(runner.RunError) as err:
+        runner.run_in_process(p, timeout_s=30, replace={"disturbance_injector": SilentInjector})
+    msg = str(err.value)
+    assert "timeout" in msg and "hfv/disturbance" in msg, msg
+    missing = msg.split("no ", 1)[1].split(" stamped")[0]
+    assert missing == "hfv/disturbance", f"only the disturbance is missing, not: {missing}"

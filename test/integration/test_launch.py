@@ -1,0 +1,47 @@
+"""launch/hfv_sim.launch.py: the four nodes on one parameter file (issue 3).
+
+ROS 2 ``launch`` / ``launch_ros`` are not on PyPI, so on a pip-only machine the
+launch description cannot be built: that test skips, saying so. The static
+checks below run everywhere.
+"""
+from __future__ import annotations
+
+import ast
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+LAUNCH_FILE = ROOT / "launch" / "hfv_sim.launch.py"
+NODES = ("plant", "disturbance_injector", "observer", "controller")
+
+
+def test_launch_file_names_the_four_executables_and_the_default_params_file():
+    tree = ast.parse(LAUNCH_FILE.read_text())  # also: it is valid Python
+    strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+    assert set(NODES) <= strings
+    assert {"hfv_control", "config", "paper_harsh.yaml", "params_file"} <= strings
+    funcs = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    assert "generate_launch_description" in funcs
+    setup = (ROOT / "setup.py").read_text()
+    assert 'glob("launch/*.py")' in setup, "setup.py must install launch/*.py into share/hfv_control/launch"
+
+
+def test_launch_description():
+    launch = pytest.importorskip("launch", reason="ROS 2 'launch' is not installed (not on PyPI): needs a Jazzy install")
+    if not hasattr(launch, "LaunchDescription"):
+        pytest.skip("ROS 2 'launch' is not installed (not on PyPI; only this repository's launch/ folder imports"
+                    " as a namespace package): needs a Jazzy install")
+    pytest.importorskip("launch_ros", reason="ROS 2 'launch_ros' is not installed (not on PyPI): needs a Jazzy install")
+    from launch_ros.actions import Node
+
+    spec = importlib.util.spec_from_file_location("hfv_sim_launch", LAUNCH_FILE)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ld = mod.generate_launch_description()
+    nodes = [e for e in ld.entities if isinstance(e, Node)]
+    assert sorted(n.node_executable for n in nodes) == sorted(NODES)
+    assert all(n.node_package == "hfv_control" for n in nodes)
+    args = {a.name: a for a in ld.get_launch_arguments()}
+    assert "params_file" in args and "namespace" in args
