@@ -14,28 +14,36 @@ from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS
+import time
 
-from .laws import Controller, period_ns, reference_from_params
+from hfv_plant.model import AERO_SPECS, OUTPUT_LABELS, VEHICLE_SPECS
+from hfv_plant.parameters import CONTROLLER_NODE_SPECS
+
+from .laws import make_controller, period_ns, reference_from_params
 from .observer_node import RATE_SPECS, nominal_model
-from .parameters import LAW_SPECS, REFERENCE_SPECS
+from .parameters import INDI_SPECS, LAW_SPECS, REFERENCE_SPECS
 from .ros_support import (NODE_SPECS, QOS_LOOP, QOS_LOOP_OUT, TOPIC_ADAPTATION, TOPIC_ELEVATOR, TOPIC_ESTIMATE,
-                          TOPIC_REFERENCE, TOPIC_STATE, ParamNode, ReadyAnnouncer, finite, parse_vector3_stamped,
-                          run_node, set_stamp)
+                          TOPIC_OUTPUTS, TOPIC_REFERENCE, TOPIC_STATE, ParamNode, ReadyAnnouncer, finite,
+                          parse_float64_multi_array, parse_vector3_stamped, run_node, set_stamp)
 
-SPECS = VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + REFERENCE_SPECS + LAW_SPECS + NODE_SPECS
+SPECS = (VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + REFERENCE_SPECS + LAW_SPECS + INDI_SPECS + NODE_SPECS
+         + CONTROLLER_NODE_SPECS)
+QDOT_INDEX = 1 + OUTPUT_LABELS.index("qdot")  # hfv/outputs data: [t, *OUTPUT_LABELS]
 ADAPTATION_LABEL = "t,theta1_alpha,theta1_q,theta1_theta,theta2,xm_alpha,xm_q,xm_theta"
 
 
-def carry_state(new: Controller, old: Controller) -> None:
-    """Keep the filter and adaptation states across a retune of the same law."""
+def carry_state(new, old) -> None:
+    """Keep the filter, increment and adaptation states across a retune of the same law."""
     new.delta, new.dhat_prev = old.delta, old.dhat_prev
+    for name in ("u_prev", "u_f", "qdot_f"):  # the incremental (indi) laws
+        if hasattr(old, name) and hasattr(new, name):
+            setattr(new, name, getattr(old, name))
     if new.mrac is not None and old.mrac is not None:
         new.mrac.theta1, new.mrac.theta2, new.mrac.xm = old.mrac.theta1, old.mrac.theta2, old.mrac.xm
 
 
 class ControllerNode(ParamNode):
-    """Nominal / adaptive / hybrid / paper_literal NDI: publishes u_k on hfv/elevator_cmd."""
+    """The control laws (NDI, adaptive, hybrid, paper_literal, INDI): publishes u_k on hfv/elevator_cmd."""
 
     def __init__(self, **kwargs):
         super().__init__("controller", SPECS, **kwargs)
@@ -45,6 +53,14 @@ class ControllerNode(ParamNode):
         self.sub_state = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP, raw=True)
         self.sub_est = self.create_subscription(Vector3Stamped, TOPIC_ESTIMATE, self.on_estimate, QOS_LOOP, raw=True)
         self.create_subscription(Vector3Stamped, TOPIC_REFERENCE, self.on_reference, QOS_LOOP)
+        # the measured pitch acceleration, for the incremental laws
+        self.sub_out = self.create_subscription(Float64MultiArray, TOPIC_OUTPUTS, self.on_outputs, QOS_LOOP, raw=True)
+        self.qdots: dict[int, float] = {}
+        self.qdot_latest = 0.0
+        self.fallback = False  # the observer fell silent: flying on without it until the next run
+        self.waiting_since: float | None = None
+        self.estimate_ns = -1
+        self.create_timer(0.05, self.check_estimate)
         self.ctrl = self.pending
         self.h_ns = period_ns(self.p["control_rate_hz"])
         self.r = reference_from_params(self.p)
@@ -61,12 +77,13 @@ class ControllerNode(ParamNode):
 
     def endpoints_matched(self) -> bool:
         return (self.sub_state.get_publisher_count() >= 1 and self.pub_cmd.get_subscription_count() >= 1
-                and (not self.pending.uses_observer or self.sub_est.get_publisher_count() >= 1))
+                and (not self.pending.uses_observer or self.sub_est.get_publisher_count() >= 1)
+                and (not self.pending.needs_qdot or self.sub_out.get_publisher_count() >= 1))
 
     # -- parameters -----------------------------------------------------------
     def check_params(self, p: Mapping[str, Any]) -> None:
         a0, b0 = nominal_model(p)
-        self.pending = Controller(p, a0, b0)  # raises LawError/ValueError: the set is rejected
+        self.pending = make_controller(p, a0, b0)  # raises LawError/ValueError: the set is rejected
 
     def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
         if any(n in changed for n in ("theta_c_deg", "alpha_c_deg", "q_c_deg_s")):
@@ -96,12 +113,27 @@ class ControllerNode(ParamNode):
             return
         self.r = r
 
+    def on_outputs(self, raw: bytes) -> None:
+        data = parse_float64_multi_array(raw)
+        if len(data) <= QDOT_INDEX or not finite(data):
+            self.diag.count("rejected_outputs", f"rejected outputs {list(data)!r}: need {QDOT_INDEX + 1} finite values")
+            return
+        ns = int(round(data[0] * 1e9))
+        self.qdot_latest = data[QDOT_INDEX]
+        if self.p["mode"] == "lockstep" and ns >= self.k_ns:
+            self.qdots[ns] = data[QDOT_INDEX]
+            self.pump()
+
     def on_state(self, raw: bytes) -> None:
         ns, v = parse_vector3_stamped(raw)
         if ns == 0:
             self.k_ns = 0
             self.states.clear()
             self.estimates = {k: e for k, e in self.estimates.items() if k == 0}
+            self.qdots = {k: q for k, q in self.qdots.items() if k == 0}
+            if self.fallback:
+                self.get_logger().info("new run: using the observer again")
+            self.fallback = False
         elif ns < self.k_ns:
             self.diag.count("stale_states", f"dropped stale state stamped {ns * 1e-9:.6f} s")
             return
@@ -118,7 +150,8 @@ class ControllerNode(ParamNode):
                             " holding the last good one")
             dhat = self.dhat_latest
         self.dhat_latest = dhat
-        if self.p["mode"] == "realtime":
+        self.estimate_ns = max(self.estimate_ns, ns)
+        if self.p["mode"] == "realtime" or not self.ctrl.uses_observer:
             return
         if ns < self.k_ns:
             self.diag.count("stale_estimates", f"dropped stale estimate stamped {ns * 1e-9:.6f} s")
@@ -127,12 +160,50 @@ class ControllerNode(ParamNode):
         self.pump()
 
     # -- stepping -------------------------------------------------------------
+    def fall_back(self, why: str) -> None:
+        """Fly on without the observer's estimate (dhat = 0): hybrid becomes adaptive."""
+        self.fallback = True
+        self.ctrl.delta = np.zeros_like(self.ctrl.delta)  # no derivative kick from dhat -> 0
+        self.ctrl.dhat_prev = np.zeros_like(self.ctrl.dhat_prev)
+        self.diag.count("observer_lost", f"{why}: falling back to law '{self.p['law']}' without the observer"
+                        " (dhat = 0) for the rest of the run", level=2)
+
+    def check_estimate(self) -> None:
+        """The observer's silence, by wall time (lockstep) or by stamp age (realtime)."""
+        if self.fallback or not self.ctrl.uses_observer:
+            self.waiting_since = None
+            return
+        if self.p["mode"] == "realtime":
+            if self.k_ns - self.estimate_ns > self.p["controller.estimate_stale_steps"] * self.h_ns > 0 \
+                    and self.estimate_ns >= 0:
+                self.fall_back(f"the latest estimate is {(self.k_ns - self.estimate_ns) // self.h_ns} steps old")
+            return
+        if self.k_ns in self.states and self.k_ns not in self.estimates:
+            now = time.monotonic()
+            if self.waiting_since is None:
+                self.waiting_since = now
+            elif now - self.waiting_since > self.p["controller.estimate_timeout_s"]:
+                self.fall_back(f"no hfv/disturbance_estimate stamped {self.k_ns * 1e-9:.6f} s"
+                               f" after {now - self.waiting_since:.1f} s")
+                self.waiting_since = None
+                self.pump()
+        else:
+            self.waiting_since = None
+
     def pump(self) -> None:
         ns = self.k_ns
         x = self.states.get(ns)
         if x is None:
             return
-        if self.ctrl.uses_observer:
+        qdot = None
+        if self.ctrl.needs_qdot:
+            if self.p["mode"] == "realtime":
+                qdot = np.array([self.qdot_latest])
+            elif ns in self.qdots:
+                qdot = np.array([self.qdots[ns]])
+            else:
+                return
+        if self.ctrl.uses_observer and not self.fallback:
             if self.p["mode"] == "realtime":
                 dhat = self.dhat_latest
             elif ns in self.estimates:
@@ -142,19 +213,20 @@ class ControllerNode(ParamNode):
         else:
             self.estimates.pop(ns, None)
             dhat = self.zero
+        self.qdots.pop(ns, None)
         del self.states[ns]
         if ns == 0:
             self._swap_pending(x)
             self.ctrl.reset(x)
         else:
             self._swap_pending(x)
-        self.step(ns, x, dhat)
+        self.step(ns, x, dhat, qdot)
         self.k_ns = ns + self.h_ns
 
-    def step(self, ns: int, x: np.ndarray, dhat: np.ndarray) -> None:
+    def step(self, ns: int, x: np.ndarray, dhat: np.ndarray, qdot: np.ndarray | None = None) -> None:
         th1, th2, xm = self.ctrl.adaptation()  # Theta_k, xm_k: the values u_k uses
         if finite(x[0]):
-            u = self.ctrl.step(x, self.r, dhat)
+            u = self.ctrl.step(x, self.r, dhat, qdot) if self.ctrl.needs_qdot else self.ctrl.step(x, self.r, dhat)
             if finite(u):
                 self.u_good = u
             else:

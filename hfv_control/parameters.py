@@ -5,7 +5,7 @@ These names are used verbatim by ``hfv-sim --set``, the YAML files in
 """
 from __future__ import annotations
 
-from hfv_plant.parameters import PLANT_SPECS
+from hfv_plant.parameters import CONTROLLER_NODE_SPECS, PLANT_SPECS
 from hfv_plant.schema import ParamSpec, Schema
 
 from .laws import LAWS
@@ -63,4 +63,4 @@ METRIC_SPECS = (
 )
 
 CONTROL_SPECS = REFERENCE_SPECS + LAW_SPECS + OBSERVER_SPECS + INDI_SPECS
-SCHEMA = Schema.of(PLANT_SPECS, CONTROL_SPECS, METRIC_SPECS)
+SCHEMA = Schema.of(PLANT_SPECS, CONTROL_SPECS, CONTROLLER_NODE_SPECS, METRIC_SPECS)

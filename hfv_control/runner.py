@@ -418,8 +418,16 @@ class NodeProcesses:
 
 
 def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: bool = False,
-                     bag: str | None = None, storage: str = "mcap", scenario: str = "") -> Run:
-    """Each node in its own process (its installed executable); the collector here."""
+                     bag: str | None = None, storage: str = "mcap", scenario: str = "",
+                     expendable: Sequence[str] = (), hook: Callable[["NodeProcesses", int], None] | None = None,
+                     keep_logs: str | None = None) -> Run:
+    """Each node in its own process (its installed executable); the collector here.
+
+    ``expendable`` names nodes whose death does not end the run (fault tests:
+    the controller flies on without a dead observer); ``hook(procs, step)`` is
+    called as the run goes (e.g. to kill a node at a step); ``keep_logs`` is a
+    directory the nodes' logs are copied to at the end.
+    """
     with tempfile.TemporaryDirectory(prefix="hfv-run-") as tmp:
         pf = Path(tmp) / "params.yaml"
         pf.write_text(yaml.safe_dump(params_yaml(p), sort_keys=False))
@@ -438,7 +446,11 @@ def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress
             plant_exit: list[float] = []
 
             def alive() -> bool:
+                if hook is not None:
+                    hook(procs, collector.counts["state"])
                 for name in procs.dead():
+                    if name in expendable:
+                        continue
                     rc = procs.procs[name].returncode
                     if name == "plant" and rc == 0:
                         # The flight is over and the plant saw its 'done' acknowledged; what it
@@ -459,6 +471,10 @@ def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress
         finally:
             if procs is not None:
                 procs.stop()
+                if keep_logs is not None:
+                    Path(keep_logs).mkdir(parents=True, exist_ok=True)
+                    for log in Path(tmp).glob("*.log"):
+                        shutil.copy(log, Path(keep_logs) / log.name)
             for n in local:
                 n.destroy_node()
             rclpy.try_shutdown(context=ctx)

@@ -31,6 +31,15 @@ LOOP_SPECS = (
               0.0, 3600.0, low_open=True),
 )
 
+#: The controller node only: what to do when the observer falls silent.
+CONTROLLER_NODE_SPECS = (
+    ParamSpec("controller.estimate_timeout_s", "double", 1.0, "s",
+              "lockstep: wall time without the step's estimate before the controller flies on without the"
+              " observer (hybrid -> adaptive, indi_observer -> indi)", 0.0, 3600.0, low_open=True),
+    ParamSpec("controller.estimate_stale_steps", "integer", 50, "steps",
+              "realtime: an estimate older than this many steps counts as lost (same fallback)", 1, 10 ** 9),
+)
+
 #: The plant node only.
 PLANT_NODE_SPECS = (
     ParamSpec("lockstep.on_timeout", "string", "end", "",

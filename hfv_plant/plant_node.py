@@ -105,6 +105,7 @@ class PlantNode(ParamNode):
         self.cmd: dict[int, float] = {}
         self.dist: dict[int, np.ndarray] = {}
         self.saturated = 0
+        self.held: set[str] = set()
         self.rt_latest: dict[str, int] = {}
         self.running = True
         self.get_logger().info(
@@ -143,8 +144,14 @@ class PlantNode(ParamNode):
             return False
         return True
 
+    def _rejoined(self, topic: str) -> None:
+        if topic in self.held:
+            self.held.discard(topic)
+            self.diag.count("rejoined_" + topic.replace("hfv/", ""), f"{topic} is published again: no longer held")
+
     def on_command(self, raw: bytes) -> None:
         ns, position = parse_joint_state_position(raw)
+        self._rejoined(TOPIC_ELEVATOR)
         if not self._accept(ns, TOPIC_ELEVATOR):
             return
         if len(position) != 1 or not finite(position):
@@ -161,6 +168,7 @@ class PlantNode(ParamNode):
 
     def on_disturbance(self, raw: bytes) -> None:
         ns, v = parse_vector3_stamped(raw)
+        self._rejoined(TOPIC_DISTURBANCE)
         if not self._accept(ns, TOPIC_DISTURBANCE):
             return
         d = np.array([v])
@@ -177,6 +185,11 @@ class PlantNode(ParamNode):
     # -- stepping ----------------------------------------------------------
     def advance(self) -> None:
         ns = self.k * self.h_ns
+        # an input that timed out under on_timeout=hold is held until its publisher is back
+        if TOPIC_ELEVATOR in self.held:
+            self.cmd.setdefault(ns, float(self.u_last[0]))
+        if TOPIC_DISTURBANCE in self.held:
+            self.dist.setdefault(ns, self.d_last)
         if ns not in self.cmd or ns not in self.dist:
             return
         u = np.array([self.cmd.pop(ns)])
@@ -256,8 +269,8 @@ class PlantNode(ParamNode):
                f" after {late:.1f} s")
         self.diag.count("timeouts", msg, level=2)
         if self.p["lockstep.on_timeout"] == "hold":
-            self.cmd.setdefault(ns, float(self.u_last[0]))
-            self.dist.setdefault(ns, self.d_last)
+            self.held.update(missing)
+            self.get_logger().warning(f"holding the last {' and '.join(missing)} until it is published again")
             self.advance()
         else:
             self.finish("timeout", msg)
@@ -275,7 +288,10 @@ class PlantNode(ParamNode):
         self.diag.set("status", status)
         self.diag.publish()
         self.pub_done.publish(String(data=json.dumps(report)))
-        self.pub_done.wait_for_all_acked(Duration(seconds=2.0))
+        # Before the process may exit, what is still in flight must reach the readers
+        # (a recorder or collector behind a reader that died without unmatching can lag).
+        for pub in (self.pub_state, self.pub_out, self.pub_done):
+            pub.wait_for_all_acked(Duration(seconds=3.0))
         if not self.finished.done():
             self.finished.set_result(report)
 

@@ -83,7 +83,7 @@ class ParamSpec:
 
     def _number(self, value: Any, integer: bool) -> float | int:
         if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
-            value = float(value)  # '1e-3': YAML 1.1 reads it as text, ROS (strtod) as a number
+            value = float(value.strip())  # '1e-3': YAML 1.1 reads it as text, ROS (strtod) as a number
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self._fail(value, "wrong type")
         if isinstance(value, int) and not integer and abs(value) > 1e308:
@@ -203,7 +203,7 @@ def parse_value(text: str) -> Any:
 def _yaml12_number(value: Any) -> Any:
     """YAML 1.1 reads ``1e-3`` (no dot) as text; ROS and YAML 1.2 read a number."""
     if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
-        return float(value)
+        return float(value.strip())
     if isinstance(value, list):
         return [_yaml12_number(v) for v in value]
     return value
