@@ -50,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 from .runner import run_in_process
                 from .scorer import plot_bag
                 bag = out_dir / f"{scenario}-{law}"
-                run_in_process(p, bag=str(bag), storage=args.storage, scenario=scenario)
+                run_in_process(p, bag=str(bag), storage=args.storage, scenario=scenario, quiet=True)
                 res = score_bag(bag)  # scored from the bag alone, with the live run's functions
                 plot_bag(str(bag), str(out_dir / f"{scenario}-{law}.png"))
             results.append(res)

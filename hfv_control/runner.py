@@ -277,7 +277,7 @@ def _recorder_factory(p: Mapping[str, Any], bag: str | None, storage: str, scena
 def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: bool = False,
                    extra_nodes=(), bag: str | None = None, storage: str = "mcap", scenario: str = "",
                    replace: Mapping[str, Callable[..., Node]] | None = None,
-                   inspect: Callable[[dict[str, Node]], None] | None = None) -> Run:
+                   inspect: Callable[[dict[str, Node]], None] | None = None, quiet: bool = False) -> Run:
     """All four nodes and the collector in this process, one EventsExecutor.
 
     ``extra_nodes`` are factories ``f(context) -> Node`` spun with the others.
@@ -321,6 +321,10 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
             _wait(ex, collector, p, timeout_s, progress, slice_s=0.1)
         finally:
             ex.shutdown()
+        if quiet:  # warnings and errors still show
+            from rclpy.logging import LoggingSeverity
+            for n in nodes:
+                n.get_logger().set_level(LoggingSeverity.WARN)
         if inspect is not None:
             inspect({n.get_name(): n for n in nodes})
         return _result(p, collector)
