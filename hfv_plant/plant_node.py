@@ -30,6 +30,8 @@ from hfv_plant.parameters import PLANT_NODE_SPECS, RUN_SPECS, UNCERTAINTY_SPECS
 
 
 SPECS = VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + NODE_SPECS + PLANT_NODE_SPECS
+#: A perturbation command beyond this is not an elevator deflection but a fault (pi/2).
+ABSURD_ELEVATOR_RAD = 1.5707963267948966
 OUTPUTS_LABEL = ",".join(("t",) + OUTPUT_LABELS)
 
 
@@ -154,9 +156,10 @@ class PlantNode(ParamNode):
         self._rejoined(TOPIC_ELEVATOR)
         if not self._accept(ns, TOPIC_ELEVATOR):
             return
-        if len(position) != 1 or not finite(position):
+        if len(position) != 1 or not finite(position) or abs(position[0]) > ABSURD_ELEVATOR_RAD:
             self.diag.count("rejected_commands", f"rejected elevator command {list(position)!r} stamped"
-                            f" {ns * 1e-9:.6f} s (need one finite value): holding the last good one")
+                            f" {ns * 1e-9:.6f} s (need one finite value within +-{ABSURD_ELEVATOR_RAD:g} rad):"
+                            " holding the last good one")
             value = float(self.u_last[0])
         else:
             value = position[0]

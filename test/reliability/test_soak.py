@@ -10,7 +10,7 @@ import pytest
 
 from hfv_control.config import run_parameters
 
-pytestmark = pytest.mark.soak
+pytestmark = [pytest.mark.soak, pytest.mark.timeout(3600)]
 
 
 def rss_bytes() -> int:

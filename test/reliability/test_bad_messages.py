@@ -1,0 +1,75 @@
+"""Bad loop messages to the plant: stale, duplicated, out of order, from the future, empty,
+wrong length, absurd. Each is handled as documented and the plant integrates exactly what
+it says it does (checked against the core's stepper)."""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "integration"))
+
+from hfv_control import runner  # noqa: E402
+from hfv_control.laws import period_ns  # noqa: E402
+from hfv_control.ros_support import set_stamp  # noqa: E402
+from hfv_control.simulator import PlantStepper, build_plant  # noqa: E402
+from hfv_plant import plant_node  # noqa: E402
+from hfv_plant.plant_node import PlantNode  # noqa: E402
+from rosutil import DiagnosticsListener, harsh, make_executor_with, spin_until  # noqa: E402
+from test_diagnostics import Feeder  # noqa: E402
+
+
+def raw_cmd(feeder, ns, positions):
+    m = JointState(name=["elevator"] * len(positions), position=list(positions))
+    set_stamp(m.header.stamp, ns)
+    feeder.pub_cmd.publish(m)
+
+
+def test_plant_survives_stale_duplicated_future_empty_and_absurd_commands(ros_context):
+    p = harsh(1.0, **{"autostart": False, "x0": [0.01, 0.0, 0.02]})
+    h = period_ns(p["control_rate_hz"])
+    plant = PlantNode(context=ros_context, enable_rosout=False,
+                      parameter_overrides=runner.node_parameters(plant_node.SPECS, p))
+    feeder, diag = Feeder(ros_context), DiagnosticsListener(ros_context)
+    ex = make_executor_with(ros_context, [plant, feeder, diag])
+    spin_until(ex, lambda: plant.pub_state.get_subscription_count() >= 1 and plant.sub_cmd.get_publisher_count() >= 1
+               and plant.sub_dist.get_publisher_count() >= 1 and feeder.pub_cmd.get_subscription_count() >= 1,
+               what="matching")
+    plant.start()
+    spin_until(ex, lambda: 0 in feeder.states, what="state 0")
+    stepper = PlantStepper(build_plant(p), p)
+    d = (0.0, 0.01, 0.0)
+
+    def expect(k, u):
+        spin_until(ex, lambda: (k + 1) * h in feeder.states, what=f"state {k + 1}")
+        x_k = np.array([feeder.states[k * h]])
+        want = stepper.step(x_k, np.array([u]), np.array([d]))[0]
+        assert np.array_equal(np.array(feeder.states[(k + 1) * h]), want), f"step {k}"
+
+    # step 0: a good command; then the same stamp again (a duplicate) once the step is done
+    raw_cmd(feeder, 0, [0.02])
+    feeder.pub_dist.publish(feeder.vec(0, d))
+    expect(0, 0.02)
+    raw_cmd(feeder, 0, [0.5])  # duplicate of step 0, now stale: dropped
+    # a command from the future (step 3) arrives first: buffered until step 3
+    raw_cmd(feeder, 3 * h, [-0.01])
+    # step 1: an empty JointState, then (same stamp) nothing else: the last good value is held
+    raw_cmd(feeder, 1 * h, [])
+    feeder.pub_dist.publish(feeder.vec(1 * h, d))
+    expect(1, 0.02)
+    # step 2: a wrong-length JointState: rejected, the last good value held
+    raw_cmd(feeder, 2 * h, [0.01, 0.02])
+    feeder.pub_dist.publish(feeder.vec(2 * h, d))
+    expect(2, 0.02)
+    # step 3: the buffered future command is used; an absurd one for step 4 is refused
+    feeder.pub_dist.publish(feeder.vec(3 * h, d))
+    expect(3, -0.01)
+    raw_cmd(feeder, 4 * h, [1.0e6])
+    feeder.pub_dist.publish(feeder.vec(4 * h, d))
+    expect(4, -0.01)
+    assert all(math.isfinite(v) for s in feeder.states.values() for v in s)
+    assert diag.wait_for(ex, "plant", "rejected_commands", publish=plant.diag.publish) == "3"
+    assert diag.values["plant"]["stale_elevator_cmd"] == "1"
