@@ -63,7 +63,7 @@ def test_controller_killed_with_hold_the_plant_flies_on_with_the_last_command(tm
     b = read_bag(bag)
     assert b["counts"]["/hfv/state"] == 2001  # the plant flew to the end
     k = int(np.flatnonzero(~np.isnan(b["u"]))[-1])
-    assert 500 <= k < 2000
+    assert 100 < k < 1000  # commands stop near the kill (step ~500; in-flight ones die with it)
     assert "holding the last hfv/elevator_cmd" in (tmp_path / "logs" / "plant.log").read_text()
 
 
