@@ -93,9 +93,8 @@ def ControllerNode_specs():
     return controller_node.SPECS
 
 
-def test_plant_rejects_a_non_finite_command_and_holds_the_last_good_one(ros_context):
-    p = harsh(1.0, **{"autostart": False, "x0": [0.01, 0.0, 0.02]})
-    h = period_ns(p["control_rate_hz"])
+def started_plant(ros_context, p):
+    """A plant alone (autostart off), matched with a Feeder and a DiagnosticsListener, at step 0."""
     plant = PlantNode(context=ros_context, enable_rosout=False,
                       parameter_overrides=runner.node_parameters(plant_node.SPECS, p))
     feeder, diag = Feeder(ros_context), DiagnosticsListener(ros_context)
@@ -105,7 +104,13 @@ def test_plant_rejects_a_non_finite_command_and_holds_the_last_good_one(ros_cont
                what="matching")
     plant.start()
     spin_until(ex, lambda: 0 in feeder.states, what="state 0")
-    stepper = PlantStepper(build_plant(p), p)
+    return plant, feeder, diag, ex, PlantStepper(build_plant(p), p)
+
+
+def test_plant_rejects_a_non_finite_command_and_holds_the_last_good_one(ros_context):
+    p = harsh(1.0, **{"autostart": False, "x0": [0.01, 0.0, 0.02]})
+    h = period_ns(p["control_rate_hz"])
+    plant, feeder, diag, ex, stepper = started_plant(ros_context, p)
     d = (0.0, 0.01, 0.0)
     sent = [0.02, NAN, math.inf, -0.01]
     applied = [0.02, 0.02, 0.02, -0.01]  # what the plant must integrate with

@@ -12,14 +12,10 @@ from sensor_msgs.msg import JointState
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "integration"))
 
-from hfv_control import runner  # noqa: E402
 from hfv_control.laws import period_ns  # noqa: E402
 from hfv_control.ros_support import set_stamp  # noqa: E402
-from hfv_control.simulator import PlantStepper, build_plant  # noqa: E402
-from hfv_plant import plant_node  # noqa: E402
-from hfv_plant.plant_node import PlantNode  # noqa: E402
-from rosutil import DiagnosticsListener, harsh, make_executor_with, spin_until  # noqa: E402
-from test_diagnostics import Feeder  # noqa: E402
+from rosutil import harsh, spin_until  # noqa: E402
+from test_diagnostics import started_plant  # noqa: E402
 
 
 def raw_cmd(feeder, ns, positions):
@@ -31,16 +27,7 @@ def raw_cmd(feeder, ns, positions):
 def test_plant_survives_stale_duplicated_future_empty_and_absurd_commands(ros_context):
     p = harsh(1.0, **{"autostart": False, "x0": [0.01, 0.0, 0.02]})
     h = period_ns(p["control_rate_hz"])
-    plant = PlantNode(context=ros_context, enable_rosout=False,
-                      parameter_overrides=runner.node_parameters(plant_node.SPECS, p))
-    feeder, diag = Feeder(ros_context), DiagnosticsListener(ros_context)
-    ex = make_executor_with(ros_context, [plant, feeder, diag])
-    spin_until(ex, lambda: plant.pub_state.get_subscription_count() >= 1 and plant.sub_cmd.get_publisher_count() >= 1
-               and plant.sub_dist.get_publisher_count() >= 1 and feeder.pub_cmd.get_subscription_count() >= 1,
-               what="matching")
-    plant.start()
-    spin_until(ex, lambda: 0 in feeder.states, what="state 0")
-    stepper = PlantStepper(build_plant(p), p)
+    plant, feeder, diag, ex, stepper = started_plant(ros_context, p)
     d = (0.0, 0.01, 0.0)
 
     def expect(k, u):
