@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 from typing import Any, Sequence
 
@@ -14,7 +13,7 @@ from hfv_plant.schema import ParameterError, parse_assignment
 from .adaptive import LawError
 from .config import SCENARIOS, run_parameters
 from .metrics import paper_row
-from .report import channel_table, comparison_table
+from .report import channel_table, comparison_table, write_json
 
 CSV_HEADER = ("t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2")
 
@@ -127,12 +126,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.csv:
             write_csv(args.csv, run)
-        if args.json == "-":
-            json.dump(res, sys.stdout, indent=2)
-            print()
-        elif args.json:
-            with open(args.json, "w", encoding="utf-8") as f:
-                json.dump(res, f, indent=2)
+        if args.json:
+            write_json(res, args.json)
     except OSError as e:
         print(f"hfv-sim: error: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
         return 2

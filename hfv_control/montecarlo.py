@@ -26,7 +26,6 @@ except at ~1e-17).
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import os
@@ -41,6 +40,7 @@ import numpy as np
 
 from hfv_plant.schema import ParameterError, parse_assignment
 
+from .report import write_json
 from .adaptive import LawError
 from .config import SCENARIOS, run_parameters
 from .laws import LAWS
@@ -630,12 +630,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"hfv-montecarlo: error: {e}", file=sys.stderr)
         return 2
     try:
-        if args.json == "-":
-            json.dump(res, sys.stdout, indent=1)
-            print()
-        elif args.json:
-            with open(args.json, "w", encoding="utf-8") as f:
-                json.dump(res, f, indent=1)
+        if args.json:
+            write_json(res, args.json, indent=1)
         if args.plot:
             plot(res, args.plot)
     except OSError as e:

@@ -6,6 +6,18 @@ from typing import Iterable, Mapping
 from .metrics import paper_row
 
 
+def write_json(obj, dest: str, *, indent: int = 2) -> None:
+    """``obj`` as JSON to the file ``dest``, or to stdout for ``-``."""
+    import json
+    import sys
+    if dest == "-":
+        json.dump(obj, sys.stdout, indent=indent)
+        print()
+        return
+    with open(dest, "w", encoding="utf-8") as f:
+        json.dump(obj, f, indent=indent)
+
+
 def fmt_ts(settled, ts) -> str:
     if settled is None:
         return "-"

@@ -32,7 +32,7 @@ from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 
 from .laws import LAWS, period_ns  # noqa: E402
 from .ros_support import (QOS_LATCHED, TOPIC_ADAPTATION, TOPIC_DISTURBANCE, TOPIC_DONE, TOPIC_ELEVATOR,  # noqa: E402
-                          TOPIC_ESTIMATE, TOPIC_OUTPUTS, TOPIC_STATE, ReadyAnnouncer, make_executor, ns_of,
+                          TOPIC_ESTIMATE, TOPIC_OUTPUTS, TOPIC_STATE, ReadyAnnouncer, make_executor,
                           parse_float64_multi_array, parse_joint_state_position, parse_vector3_stamped)
 from .simulator import Run, build_plant, step_count  # noqa: E402
 
@@ -213,7 +213,7 @@ def _result(p: Mapping[str, Any], c: Collector) -> Run:
 
 
 def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float, progress: bool,
-          alive=lambda: True, slice_s: float = 0.0) -> None:
+          alive=lambda: None, slice_s: float = 0.0) -> None:
     """Spin until the collector has the whole run (or raise RunError).
 
     ``slice_s`` > 0 (the in-process loop, where this thread runs every node):
@@ -251,8 +251,7 @@ def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float
             _progress(collector, t_end, state)
         if collector.done is not None and collector.done["status"] != "completed":
             raise RunError(f"the plant ended the run: {collector.done['status']}: {collector.done['reason']}")
-        if not alive():
-            raise RunError("a node process died: " + alive.__doc__ if alive.__doc__ else "a node process died")
+        alive()  # raises RunError naming a node process that died
         if time.monotonic() > deadline:
             raise RunError(f"ROS run timed out after {timeout_s:.0f} s at step {collector.counts['state']}"
                            f" of {collector.n}")
@@ -449,7 +448,7 @@ def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress
 
             plant_exit: list[float] = []
 
-            def alive() -> bool:
+            def alive() -> None:
                 if hook is not None:
                     hook(procs, collector.counts["state"])
                 for name in procs.dead():
@@ -466,7 +465,6 @@ def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress
                         continue
                     if collector.done is None or rc != 0:
                         raise RunError(f"node process '{name}' exited early (code {rc}): {procs.log_tail(name)}")
-                return True
             try:
                 _wait(ex, collector, p, timeout_s, progress, alive)
             finally:

@@ -4,14 +4,13 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import sys
 from typing import Sequence
 
 import numpy as np
 
 from .bag import BagError, read_bag, score_bag
-from .report import comparison_table, fmt_num, fmt_ts
+from .report import comparison_table, fmt_num, fmt_ts, write_json
 
 
 def bag_series(b: dict) -> dict:
@@ -70,12 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"hfv-score: error: {e}", file=sys.stderr)
             failed += 1
     if args.json:
-        text = json.dumps(results, indent=2)
-        if args.json == "-":
-            print(text)
-        else:
-            with open(args.json, "w", encoding="utf-8") as f:
-                f.write(text)
+        write_json(results, args.json)
     if args.json != "-" and results:
         if args.format == "csv":
             sys.stdout.write(as_csv(results))
