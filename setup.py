@@ -27,6 +27,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=["hfv_plant", "hfv_control"],
+    package_data={"hfv_control": ["fastdds.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),

@@ -28,7 +28,8 @@ from .ros_support import (NODE_SPECS, QOS_LOOP, QOS_LOOP_OUT, TOPIC_ADAPTATION, 
 
 SPECS = (VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + REFERENCE_SPECS + LAW_SPECS + INDI_SPECS + NODE_SPECS
          + CONTROLLER_NODE_SPECS)
-QDOT_INDEX = 1 + OUTPUT_LABELS.index("qdot")  # hfv/outputs data: [t, *OUTPUT_LABELS]
+QDOT_INDEX = 1 + OUTPUT_LABELS.index("qdot")  # hfv/outputs data: [t, *OUTPUT_LABELS, *OUTPUTS_EXTRA]
+CMD_STAMP_INDEX = 1 + len(OUTPUT_LABELS) + 1  # ... the stamp of the command the plant flew last period
 ADAPTATION_LABEL = "t,theta1_alpha,theta1_q,theta1_theta,theta2,xm_alpha,xm_q,xm_theta"
 
 
@@ -57,7 +58,7 @@ class ControllerNode(ParamNode):
         self.sub_out = self.create_subscription(Float64MultiArray, TOPIC_OUTPUTS, self.on_outputs, QOS_LOOP, raw=True)
         self.qdots: dict[int, float] = {}
         self.qdot_latest = 0.0
-        self.fallback = False  # the observer fell silent: flying on without it until the next run
+        self.fallback = False  # the observer fell silent: flying on without it until it is back
         self.waiting_since: float | None = None
         self.estimate_ns = -1
         self.create_timer(0.05, self.check_estimate)
@@ -67,6 +68,10 @@ class ControllerNode(ParamNode):
         self.states: dict[int, np.ndarray] = {}
         self.estimates: dict[int, np.ndarray] = {}
         self.k_ns = 0
+        self.start_ns: int | None = None  # the step this node's law was reset at: 0, or where it joined
+        #: Joined mid-run, the plant not yet flying our commands: the law restarts at every step
+        #: (no adaptation on a loop it does not close; adapting then winds it up and diverges).
+        self.awaiting_plant = False
         self.u_good = np.zeros(1)
         self.dhat_latest = np.zeros((1, 3))
         self.zero = np.zeros((1, 3))
@@ -120,17 +125,29 @@ class ControllerNode(ParamNode):
             return
         ns = int(round(data[0] * 1e9))
         self.qdot_latest = data[QDOT_INDEX]
+        if self.awaiting_plant and len(data) > CMD_STAMP_INDEX and data[CMD_STAMP_INDEX] >= 0 \
+                and int(round(data[CMD_STAMP_INDEX] * 1e9)) >= self.start_ns:
+            self.awaiting_plant = False
+            self.get_logger().warning(
+                f"the plant flies this controller's commands again (since {data[CMD_STAMP_INDEX]:.6f} s,"
+                f" seen at {data[0]:.6f} s): the law runs on from here")
         if self.p["mode"] == "lockstep" and ns >= self.k_ns:
             self.qdots[ns] = data[QDOT_INDEX]
             self.pump()
 
     def on_state(self, raw: bytes) -> None:
         ns, v = parse_vector3_stamped(raw)
-        if ns == 0:
-            self.k_ns = 0
+        if (ns == 0 or self.start_ns is None) and finite(v):
+            # A new run, or (started or restarted mid-flight) joining one in progress:
+            # the law starts afresh from this state (MRAC reference model xm = x).
+            if ns > 0:
+                self.get_logger().warning(f"joining a run in progress at t = {ns * 1e-9:.6f} s:"
+                                          " the law starts afresh from this state")
+            self.start_ns = self.k_ns = ns
+            self.awaiting_plant = ns > 0
             self.states.clear()
-            self.estimates = {k: e for k, e in self.estimates.items() if k == 0}
-            self.qdots = {k: q for k, q in self.qdots.items() if k == 0}
+            self.estimates = {k: e for k, e in self.estimates.items() if k == ns}
+            self.qdots = {k: q for k, q in self.qdots.items() if k == ns}
             if self.fallback:
                 self.get_logger().info("new run: using the observer again")
             self.fallback = False
@@ -151,6 +168,8 @@ class ControllerNode(ParamNode):
             dhat = self.dhat_latest
         self.dhat_latest = dhat
         self.estimate_ns = max(self.estimate_ns, ns)
+        if self.fallback and self.ctrl.uses_observer and ns >= self.k_ns - self.stale_ns():
+            self.resume(ns, dhat)
         if self.p["mode"] == "realtime" or not self.ctrl.uses_observer:
             return
         if ns < self.k_ns:
@@ -166,7 +185,19 @@ class ControllerNode(ParamNode):
         self.ctrl.delta = np.zeros_like(self.ctrl.delta)  # no derivative kick from dhat -> 0
         self.ctrl.dhat_prev = np.zeros_like(self.ctrl.dhat_prev)
         self.diag.count("observer_lost", f"{why}: falling back to law '{self.p['law']}' without the observer"
-                        " (dhat = 0) for the rest of the run", level=2)
+                        " (dhat = 0) until it is back", level=2, log_every=1)
+
+    def stale_ns(self) -> int:
+        """How old an estimate may be and still count as current: realtime only."""
+        return self.p["controller.estimate_stale_steps"] * self.h_ns if self.p["mode"] == "realtime" else 0
+
+    def resume(self, ns: int, dhat: np.ndarray) -> None:
+        """The observer is back (restarted, or it was only late): use its estimate again."""
+        self.fallback = False
+        self.ctrl.delta = np.zeros_like(self.ctrl.delta)  # no derivative kick from 0 -> dhat
+        self.ctrl.dhat_prev = dhat.copy()
+        self.diag.count("observer_rejoined", f"hfv/disturbance_estimate is back at {ns * 1e-9:.6f} s:"
+                        f" law '{self.p['law']}' uses the observer again", log_every=1)
 
     def check_estimate(self) -> None:
         """The observer's silence, by wall time (lockstep) or by stamp age (realtime)."""
@@ -215,9 +246,11 @@ class ControllerNode(ParamNode):
             dhat = self.zero
         self.qdots.pop(ns, None)
         del self.states[ns]
-        if ns == 0:
+        if ns == self.start_ns or self.awaiting_plant:
             self._swap_pending(x)
             self.ctrl.reset(x)
+            if ns > 0:  # joining: the estimate is already there, no derivative kick from 0 -> dhat
+                self.ctrl.dhat_prev = dhat.copy()
         else:
             self._swap_pending(x)
         self.step(ns, x, dhat, qdot)

@@ -12,16 +12,18 @@ from typing import Any, Mapping
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
-from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS, aero_from_params, state_matrices, vehicle_from_params
+from hfv_plant.model import AERO_SPECS, OUTPUT_LABELS, VEHICLE_SPECS, aero_from_params, state_matrices, vehicle_from_params
 from hfv_plant.parameters import RUN_SPECS
 
 from .laws import observer_from_params, period_ns
 from .parameters import OBSERVER_SPECS
-from .ros_support import (NODE_SPECS, QOS_LOOP, QOS_LOOP_OUT, TOPIC_ELEVATOR, TOPIC_ESTIMATE, TOPIC_STATE, ParamNode,
-                          ReadyAnnouncer, finite, parse_joint_state_position, parse_vector3_stamped, run_node,
-                          set_stamp)
+from .ros_support import (NODE_SPECS, QOS_LOOP, QOS_LOOP_OUT, TOPIC_ELEVATOR, TOPIC_ESTIMATE, TOPIC_OUTPUTS,
+                          TOPIC_STATE, ParamNode, ReadyAnnouncer, finite, parse_float64_multi_array,
+                          parse_joint_state_position, parse_vector3_stamped, run_node, set_stamp)
 
+APPLIED_INDEX = 1 + len(OUTPUT_LABELS)  # hfv/outputs data: [t, *OUTPUT_LABELS, elevator_applied, ...]
 RATE_SPECS = tuple(s for s in RUN_SPECS if s.name == "control_rate_hz")
 SPECS = VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + OBSERVER_SPECS + NODE_SPECS
 
@@ -40,11 +42,15 @@ class ObserverNode(ParamNode):
         # raw: see ros_support.parse_vector3_stamped
         self.sub_state = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP, raw=True)
         self.sub_cmd = self.create_subscription(JointState, TOPIC_ELEVATOR, self.on_command, QOS_LOOP, raw=True)
+        # realtime: the elevator the plant flew (after its limits), not the latest command
+        self.sub_out = self.create_subscription(Float64MultiArray, TOPIC_OUTPUTS, self.on_outputs, QOS_LOOP, raw=True)
+        self.u_applied: float | None = None
         self.obs = self.pending
         self.h_ns = period_ns(self.p["control_rate_hz"])
         self.states: dict[int, np.ndarray] = {}
         self.cmds: dict[int, float] = {}
         self.k_ns = 0
+        self.start_ns: int | None = None  # the step the observer was reset at: 0, or where it joined
         self.awaiting_command = False
         self.x_cur = np.zeros((1, 3))
         self.dhat = np.zeros((1, 3))
@@ -70,12 +76,18 @@ class ObserverNode(ParamNode):
     def on_state(self, raw: bytes) -> None:
         ns, v = parse_vector3_stamped(raw)
         x = np.array([v])
-        if ns == 0:
+        if (ns == 0 or self.start_ns is None) and finite(x[0]):
+            # A new run, or (started or restarted mid-flight) joining one in progress.
+            if ns > 0:
+                self.get_logger().warning(f"joining a run in progress at t = {ns * 1e-9:.6f} s:"
+                                          " the observer starts afresh from this state")
             self._swap_pending()
             self.obs.reset(x)
-            self.k_ns, self.awaiting_command = 0, False
+            self.x_cur = x
+            self.start_ns = self.k_ns = ns
+            self.awaiting_command = False
             self.states.clear()
-            self.cmds = {k: u for k, u in self.cmds.items() if k == 0}
+            self.cmds = {k: u for k, u in self.cmds.items() if k == ns}
         if self.p["mode"] == "realtime":
             self.realtime_step(ns, x)
             return
@@ -101,6 +113,11 @@ class ObserverNode(ParamNode):
         self.cmds[ns] = u
         self.pump()
 
+    def on_outputs(self, raw: bytes) -> None:
+        data = parse_float64_multi_array(raw)
+        if self.p["mode"] == "realtime" and len(data) > APPLIED_INDEX and math.isfinite(data[APPLIED_INDEX]):
+            self.u_applied = data[APPLIED_INDEX]
+
     def pump(self) -> None:
         while True:
             ns = self.k_ns
@@ -108,7 +125,7 @@ class ObserverNode(ParamNode):
                 x = self.states.pop(ns, None)
                 if x is None:
                     return
-                if ns > 0:
+                if ns != self.start_ns:
                     self._swap_pending()
                 if finite(x[0]):
                     self.x_cur = x
@@ -130,9 +147,9 @@ class ObserverNode(ParamNode):
         if not finite(x[0]):
             self.diag.count("rejected_states", f"rejected non-finite state stamped {ns * 1e-9:.6f} s")
             return
-        if ns > 0:
+        if ns != self.start_ns:
             self._swap_pending()
-            self.obs.update(self.x_cur, np.array([self.u_latest]))
+            self.obs.update(self.x_cur, np.array([self.u_latest if self.u_applied is None else self.u_applied]))
         self.x_cur = x
         self.dhat = self.obs.estimate(x)
         self.publish(ns)

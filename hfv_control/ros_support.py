@@ -11,6 +11,11 @@ import sys
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+#: Fast DDS profile of every hfv_control process (see the file): a short heartbeat period,
+#: so that a node restarted mid-flight is served at once. Read when rclpy creates the
+#: first participant; a profile file of the user's own (the variable set) wins.
+FASTDDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fastdds.xml")
+os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
@@ -399,6 +404,11 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) ->
             node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001
+        # Ctrl-C/SIGTERM shut the context down inside a callback: its publish fails
+        # ("publisher's context is invalid"). A stop, not a crash.
+        if rclpy.ok():
+            raise
     finally:
         rclpy.try_shutdown()
     return 0

@@ -89,9 +89,15 @@ class Collector(Node):
               (TOPIC_ESTIMATE, Vector3Stamped), (TOPIC_ADAPTATION, Float64MultiArray),
               (TOPIC_OUTPUTS, Float64MultiArray))
 
-    def __init__(self, n_steps: int, h_ns: int, **kwargs):
+    #: Realtime: once the plant is done and every state is in, commands still missing after
+    #: this long without a new one are taken as never sent (a controller that was down).
+    DRAIN_S = 1.0
+
+    def __init__(self, n_steps: int, h_ns: int, realtime: bool = False, **kwargs):
         super().__init__("collector", **kwargs)
         self.h_ns = h_ns
+        self.realtime = realtime
+        self._cmd_seen = (-1, 0.0)  # (count, when it last changed)
         n = n_steps + 1
         self.n = n
         self.x = np.full((n, 3), np.nan)
@@ -174,8 +180,22 @@ class Collector(Node):
         executor.spin_until_future_complete(self.slice, timeout_sec=10 * slice_s)
 
     def complete(self) -> bool:
+        """The plant is done and every step is in.
+
+        Lockstep: every state and every command (the plant needs them all to step).
+        Realtime: every state; the commands of a controller that was down while the
+        plant flew on are never sent, so those still missing once none has come for
+        :attr:`DRAIN_S` stay missing (NaN in the run, counted in ``missing_commands``).
+        """
         c = self.counts
-        return self.done is not None and c["cmd"] >= self.n and c["state"] >= self.n
+        if self.done is None or c["state"] < self.n:
+            return False
+        if c["cmd"] >= self.n or not self.realtime:
+            return c["cmd"] >= self.n
+        now = time.monotonic()
+        if c["cmd"] != self._cmd_seen[0]:
+            self._cmd_seen = (c["cmd"], now)
+        return now - self._cmd_seen[1] > self.DRAIN_S
 
 
 def node_parameters(specs, p: Mapping[str, Any]) -> list[Parameter]:
@@ -209,6 +229,11 @@ def _result(p: Mapping[str, Any], c: Collector) -> Run:
     run = Run(dict(p), plant.iy_ratio, t, c.x, c.u, c.d, dhat, c.adapt[:, 0:3], c.adapt[:, 3], c.adapt[:, 4:7],
               c.y, r)
     run.loop_wall_s = getattr(c, "loop_wall_s", float("nan"))  # stepping only, without start-up
+    #: Steps without a command (realtime only: the controller was down; the plant held the last one).
+    run.missing_commands = int(np.isnan(c.u).sum())
+    if run.missing_commands:
+        sys.stderr.write(f"ros run: {run.missing_commands} of {n} steps have no command (the controller was"
+                         " silent; the plant held the last one)\n")
     return run
 
 
@@ -310,7 +335,8 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
                  "observer": observer_node.SPECS, "controller": controller_node.SPECS}
         nodes = [classes[name](parameter_overrides=node_parameters(specs[name], plant_p if name == "plant" else p),
                                **kw) for name in specs]
-        collector = Collector(step_count(p), period_ns(p["control_rate_hz"]), context=ctx)
+        collector = Collector(step_count(p), period_ns(p["control_rate_hz"]), realtime=p["mode"] == "realtime",
+                                  context=ctx)
         nodes.append(collector)
         nodes.extend(f(ctx) for f in extra_nodes)
         ex = make_executor(ctx)
@@ -377,19 +403,31 @@ class NodeProcesses:
 
     def __init__(self, p: Mapping[str, Any], params_file: str, log_dir: str, extra_wait: Sequence[str] = ()):
         self.procs: dict[str, subprocess.Popen] = {}
-        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+        self.env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+        self.log_dir = log_dir
         wait_for = list(p.get("lockstep.wait_for", ("controller", "disturbance_injector"))) + ["collector"]
         wait_for += list(extra_wait)
+        self.commands: dict[str, list[str]] = {}
         for name in NODE_EXECUTABLES:
             cmd = [find_executable(name), "--ros-args", "--params-file", params_file]
             if name == "plant":
                 cmd += ["-p", "lockstep.wait_for:=[" + ",".join(wait_for) + "]"]
-            log = open(Path(log_dir) / f"{name}.log", "wb")
-            self.procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                                stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent,
-                                                start_new_session=True)
-            log.close()
-        self.log_dir = log_dir
+            self.commands[name] = cmd
+            self._start(name, "wb")
+
+    def _start(self, name: str, mode: str) -> None:
+        with open(Path(self.log_dir) / f"{name}.log", mode) as log:
+            self.procs[name] = subprocess.Popen(self.commands[name], env=self.env, stdout=log,
+                                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                                preexec_fn=_die_with_parent, start_new_session=True)
+
+    def restart(self, name: str) -> None:
+        """Start node ``name`` again with the same parameters (its log goes on in the same file)."""
+        if self.procs[name].poll() is None:
+            raise RunError(f"node process '{name}' is still running: stop it before restarting it")
+        with open(Path(self.log_dir) / f"{name}.log", "ab") as log:
+            log.write(f"--- restarted by the runner (exit code {self.procs[name].returncode}) ---\n".encode())
+        self._start(name, "ab")
 
     def dead(self) -> list[str]:
         return [n for n, pr in self.procs.items() if pr.poll() is not None]
@@ -439,7 +477,8 @@ def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress
         procs = None
         local = []
         try:
-            collector = Collector(step_count(p), period_ns(p["control_rate_hz"]), context=ctx)
+            collector = Collector(step_count(p), period_ns(p["control_rate_hz"]), realtime=p["mode"] == "realtime",
+                                  context=ctx)
             local = [collector] + [f(ctx) for f in _recorder_factory(p, bag, storage, scenario)]
             procs = NodeProcesses(p, str(pf), tmp, extra_wait=["recorder"] if bag is not None else [])
             ex = make_executor(ctx)

@@ -22,6 +22,7 @@ class DisturbanceInjector(ParamNode):
         self.sub = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP, raw=True)
         self.profile = disturbance_from_params(self.p)
         self.msg = Vector3Stamped()
+        self.joined = False
         self.ready = ReadyAnnouncer(self, lambda: self.sub.get_publisher_count() >= 1
                                     and self.pub.get_subscription_count() >= 1)
 
@@ -31,6 +32,9 @@ class DisturbanceInjector(ParamNode):
 
     def on_state(self, raw: bytes) -> None:
         ns, _ = parse_vector3_stamped(raw)
+        if not self.joined and ns > 0:  # started or restarted mid-flight: d(t) needs no history
+            self.get_logger().warning(f"joining a run in progress at t = {ns * 1e-9:.6f} s")
+        self.joined = True
         d = self.profile(ns * 1e-9)
         out = self.msg
         set_stamp(out.header.stamp, ns)

@@ -32,7 +32,11 @@ from hfv_plant.parameters import PLANT_NODE_SPECS, RUN_SPECS, UNCERTAINTY_SPECS
 SPECS = VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + NODE_SPECS + PLANT_NODE_SPECS
 #: A perturbation command beyond this is not an elevator deflection but a fault (pi/2).
 ABSURD_ELEVATOR_RAD = 1.5707963267948966
-OUTPUTS_LABEL = ",".join(("t",) + OUTPUT_LABELS)
+#: hfv/outputs data: the time, the measured outputs, then the elevator the plant applied over the
+#: last period (after its limits) and the stamp of the command it came from (-1: none yet). A
+#: controller that joins a run uses the stamp to know its commands are being flown.
+OUTPUTS_EXTRA = ("elevator_applied", "elevator_cmd_stamp")
+OUTPUTS_LABEL = ",".join(("t",) + OUTPUT_LABELS + OUTPUTS_EXTRA)
 
 
 class PlantNode(ParamNode):
@@ -54,8 +58,8 @@ class PlantNode(ParamNode):
         self.running = False
         self._msg_state = Vector3Stamped()
         self._msg_out = Float64MultiArray()
-        self._msg_out.layout.dim = [MultiArrayDimension(label=OUTPUTS_LABEL, size=len(OUTPUT_LABELS) + 1,
-                                                        stride=len(OUTPUT_LABELS) + 1)]
+        self._msg_out.layout.dim = [MultiArrayDimension(label=OUTPUTS_LABEL, size=len(OUTPUTS_LABEL.split(",")),
+                                                        stride=len(OUTPUTS_LABEL.split(",")))]
         self._msg_clock = Clock()
         self.rebuild()
         self.start_timer = self.create_timer(0.02, self.maybe_start)
@@ -103,12 +107,15 @@ class PlantNode(ParamNode):
         self.x = np.array([self.p["x0"]], dtype=float)
         self.u_last = np.zeros(1)
         self.u_applied = np.zeros(1)
+        self.u_src_ns = -1  # stamp of the command held in u_last (-1: none received yet)
+        self.u_applied_src_ns = -1  # ... and of the one integrated over the last period
         self.d_last = np.zeros((1, 3))
-        self.cmd: dict[int, float] = {}
+        self.cmd: dict[int, tuple[float, int]] = {}
         self.dist: dict[int, np.ndarray] = {}
         self.saturated = 0
         self.held: set[str] = set()
         self.rt_latest: dict[str, int] = {}
+        self.rt_heard = {TOPIC_ELEVATOR: time.monotonic(), TOPIC_DISTURBANCE: time.monotonic()}
         self.running = True
         self.get_logger().info(
             f"flight starts: {self.n_steps} steps of {self.h_ns} ns, Iy/Iy0 = {self.model.iy_ratio:.4f},"
@@ -137,6 +144,7 @@ class PlantNode(ParamNode):
                                 f"dropped out-of-order {topic} stamped {ns * 1e-9:.6f} s")
                 return False
             self.rt_latest[topic] = ns
+            self.rt_heard[topic] = time.monotonic()
             if ns < self.k * self.h_ns:
                 self.diag.count("late_" + topic.replace("hfv/", ""))
             return True
@@ -147,26 +155,27 @@ class PlantNode(ParamNode):
         return True
 
     def _rejoined(self, topic: str) -> None:
-        if topic in self.held:
+        if self.running and topic in self.held:
             self.held.discard(topic)
-            self.diag.count("rejoined_" + topic.replace("hfv/", ""), f"{topic} is published again: no longer held")
+            self.diag.count("rejoined_" + topic.replace("hfv/", ""),
+                            f"{topic} is published again at step {self.k}: no longer held", log_every=1)
 
     def on_command(self, raw: bytes) -> None:
         ns, position = parse_joint_state_position(raw)
         self._rejoined(TOPIC_ELEVATOR)
         if not self._accept(ns, TOPIC_ELEVATOR):
             return
-        if len(position) != 1 or not finite(position) or abs(position[0]) > ABSURD_ELEVATOR_RAD:
+        good = len(position) == 1 and finite(position) and abs(position[0]) <= ABSURD_ELEVATOR_RAD
+        if not good:
             self.diag.count("rejected_commands", f"rejected elevator command {list(position)!r} stamped"
                             f" {ns * 1e-9:.6f} s (need one finite value within +-{ABSURD_ELEVATOR_RAD:g} rad):"
                             " holding the last good one")
-            value = float(self.u_last[0])
-        else:
-            value = position[0]
+        value = position[0] if good else float(self.u_last[0])
+        src = ns if good else self.u_src_ns  # the stamp of the command the value came from
         if self.p["mode"] == "realtime":
-            self.u_last = np.array([value])
+            self.u_last, self.u_src_ns = np.array([value]), src
             return
-        self.cmd[ns] = value
+        self.cmd[ns] = (value, src)
         self.advance()
 
     def on_disturbance(self, raw: bytes) -> None:
@@ -190,12 +199,13 @@ class PlantNode(ParamNode):
         ns = self.k * self.h_ns
         # an input that timed out under on_timeout=hold is held until its publisher is back
         if TOPIC_ELEVATOR in self.held:
-            self.cmd.setdefault(ns, float(self.u_last[0]))
+            self.cmd.setdefault(ns, (float(self.u_last[0]), self.u_src_ns))
         if TOPIC_DISTURBANCE in self.held:
             self.dist.setdefault(ns, self.d_last)
         if ns not in self.cmd or ns not in self.dist:
             return
-        u = np.array([self.cmd.pop(ns)])
+        value, self.u_src_ns = self.cmd.pop(ns)
+        u = np.array([value])
         d = self.dist.pop(ns)
         self.u_last, self.d_last = u, d
         if self.k >= self.n_steps:
@@ -221,6 +231,7 @@ class PlantNode(ParamNode):
             self.rebuild()
         u = self.limit(u)
         self.u_applied = u
+        self.u_applied_src_ns = self.u_src_ns
         x = self.stepper.step(self.x, u, d)
         if not np.all(np.isfinite(x)):
             self.finish("diverged", f"state became non-finite at t = {(self.k + 1) * self.h_ns * 1e-9:.6f} s;"
@@ -240,7 +251,8 @@ class PlantNode(ParamNode):
             self.pub_clock.publish(m)
         y = outputs(self.x, u, d, self.model.a, self.model.b, self.model.vehicle)[0]
         o = self._msg_out
-        o.data = [ns * 1e-9, *y.tolist()]
+        src = self.u_applied_src_ns if self.k > 0 else -1
+        o.data = [ns * 1e-9, *y.tolist(), float(u[0]), src * 1e-9 if src >= 0 else -1.0]
         self.pub_out.publish(o)
         s = self._msg_state
         set_stamp(s.header.stamp, ns)
@@ -261,7 +273,10 @@ class PlantNode(ParamNode):
             self.diag.set("target_rate_hz", f"{1e9 / self.h_ns:.1f}")
 
     def check_timeout(self) -> None:
-        if not self.running or self.p["mode"] != "lockstep":
+        if not self.running:
+            return
+        if self.p["mode"] == "realtime":
+            self.check_silent()
             return
         late = time.monotonic() - self.progress_wall
         if late < self.p["step_timeout_s"]:
@@ -278,6 +293,22 @@ class PlantNode(ParamNode):
         else:
             self.finish("timeout", msg)
 
+    def check_silent(self) -> None:
+        """Realtime: an input silent for ``step_timeout_s`` (wall) is reported as held.
+
+        The plant holds the newest value of every input anyway (realtime); this
+        makes a dead publisher visible, and ``_rejoined`` reports its return.
+        """
+        now = time.monotonic()
+        for topic in (TOPIC_ELEVATOR, TOPIC_DISTURBANCE):
+            silent = now - self.rt_heard[topic]
+            if topic in self.held or silent < self.p["step_timeout_s"]:
+                continue
+            self.held.add(topic)
+            self.diag.count("silent_" + topic.replace("hfv/", ""),
+                            f"no {topic} for {silent:.1f} s (step {self.k}): holding the last one until it is"
+                            " published again", level=2, log_every=1)
+
     def finish(self, status: str, reason: str = "") -> None:
         if not self.running:
             return
@@ -293,8 +324,12 @@ class PlantNode(ParamNode):
         self.pub_done.publish(String(data=json.dumps(report)))
         # Before the process may exit, what is still in flight must reach the readers
         # (a recorder or collector behind a reader that died without unmatching can lag).
-        for pub in (self.pub_state, self.pub_out, self.pub_done):
-            pub.wait_for_all_acked(Duration(seconds=3.0))
+        try:
+            for pub in (self.pub_state, self.pub_out, self.pub_done):
+                pub.wait_for_all_acked(Duration(seconds=3.0))
+        except (Exception, KeyboardInterrupt):  # noqa: BLE001 - stopped (SIGINT) while waiting
+            if self.context.ok():
+                raise
         if not self.finished.done():
             self.finished.set_result(report)
 

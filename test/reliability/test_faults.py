@@ -90,3 +90,90 @@ def test_signal_to_a_multiprocess_runner_stops_every_child_and_closes_the_bag(tm
         assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
     b = read_bag(bag)
     assert b["counts"]["/hfv/state"] > 0 and not np.isnan(b["x"]).any()
+
+
+
+@pytest.mark.parametrize("name", ["controller", "observer", "disturbance_injector"])
+def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
+    """Kill a node mid-flight (SIGKILL) and start it again: the plant (realtime) flew on and takes it back.
+
+    The default airframe is statically unstable (short-period pole +5.2 /s, time
+    constant 0.19 s): with the elevator frozen for the 0.5-3.5 s a Python node takes
+    to restart and be discovered here, it departs (|alpha| in the hundreds of rad)
+    before the controller is back. Even the mirror airframe (aero.cm_a < 0, stable)
+    drifts under the disturbance, and a fresh hybrid law started more than ~10 deg
+    off its command diverges (offline too: MRAC gains driven to their bounds). The
+    controller case therefore flies the stable airframe without the disturbance, so
+    that what is tested is the rejoin itself, whatever the restart takes.
+    """
+    rate = 200.0
+    sets = {"duration_s": 14.0, "mode": "realtime", "control_rate_hz": rate, "step_timeout_s": 0.5,
+            "controller.estimate_stale_steps": 20}
+    if name == "controller":
+        sets.update({"aero.cm_a": -run_parameters("paper_harsh")["aero.cm_a"], "disturbance.enabled": False})
+    p = run_parameters("paper_harsh", law="hybrid", sets=sets)
+    k_kill = int(3.0 * rate)  # settled by then (ts ~2.4 s)
+    state = {"killed": None, "restarted": None}
+
+    def hook(procs, step):
+        if state["killed"] is None and step >= k_kill:
+            procs.procs[name].send_signal(signal.SIGKILL)
+            state["killed"] = step
+        elif state["restarted"] is None and state["killed"] is not None and step >= state["killed"] + 40:
+            procs.procs[name].wait(timeout=10)
+            procs.restart(name)
+            state["restarted"] = step
+
+    logs = tmp_path / "logs"
+    run = runner.run_multiprocess(p, timeout_s=120, expendable=(name,), hook=hook, keep_logs=str(logs))
+    assert state["restarted"] is not None
+    n = len(run.t)
+    last_s = int(1.0 * rate)
+    assert np.isfinite(run.x).all(), "every state of the flight is present"  # the plant flew on
+    plant_log = (logs / "plant.log").read_text()
+    node_log = (logs / f"{name}.log").read_text().split("--- restarted by the runner")
+    assert len(node_log) == 2, "one restart"
+    assert "joining a run in progress at t =" in node_log[1]
+    joined_s = float(node_log[1].split("joining a run in progress at t = ")[1].split(" s")[0])
+    # discovery of the new process takes 0.5-4 s here (Fast DDS): a late rejoin leaves too little flight
+    assert state["killed"] / rate < joined_s < p["duration_s"] - 6.0, joined_s
+    print(f"{name}: killed at {state['killed'] / rate:.2f} s, restarted at {state['restarted'] / rate:.2f} s,"
+          f" joined at {joined_s:.2f} s (simulated = wall time)")
+    k_join = int(round(joined_s * rate))
+    if name == "controller":
+        missing = np.isnan(run.u)
+        assert run.missing_commands == missing.sum() > 0
+        assert missing[k_kill + 20:k_join - 20].all(), "no command while the controller was down"
+        applied_s = float(node_log[1].split("the plant flies this controller's commands again (since ")[1].split(" s")[0])
+        assert joined_s <= applied_s < p["duration_s"] - 5.0, applied_s
+        k_applied = int(round(applied_s * rate)) + int(rate)
+        assert not missing[k_applied:].any(), "every command from shortly after the plant took it back to the end"
+        assert "no hfv/elevator_cmd for" in plant_log and "holding the last one" in plant_log
+        assert "hfv/elevator_cmd is published again at step" in plant_log
+    elif name == "disturbance_injector":
+        missing = np.isnan(run.d[:, 0])
+        assert "no hfv/disturbance for" in plant_log and "hfv/disturbance is published again" in plant_log
+        k_again = int(plant_log.split("hfv/disturbance is published again at step ")[1].split(":")[0])
+        assert k_join <= k_again < n - 5 * rate, k_again
+        k_back = k_again + int(rate)  # realtime: the first samples to a new reader can be ragged
+        assert missing[k_kill + 20:k_join - 20].all() and not missing[k_back:].any()
+        from hfv_plant.disturbance import disturbance_from_params
+        profile = disturbance_from_params(p)
+        for k in (k_back, n - 1):  # the restarted injector's d(t) is the profile's, exactly
+            np.testing.assert_array_equal(run.d[k], profile(run.t[k]))
+    else:
+        assert run.missing_commands == 0  # the controller flew on, without the estimate
+        ctl_log = (logs / "controller.log").read_text()
+        assert "falling back to law 'hybrid' without the observer" in ctl_log
+        assert "uses the observer again" in ctl_log
+        # the restarted observer's estimate is back, and as good as the first one's was before it died
+        # (dhat estimates the lumped disturbance, inertia error included, so it is not d itself)
+        err_before = np.abs(run.dhat - run.d)[int(1.5 * rate):k_kill - 1].max(axis=0)
+        err_tail = np.abs(run.dhat - run.d)[n - last_s:].max(axis=0)
+        assert np.all(err_tail < 2.0 * err_before), (err_tail, err_before)
+    # The restarted node is flying the vehicle again, observer included: over the last second
+    # theta is well inside what the law achieves without the observer (offline, 200 Hz: hybrid
+    # 0.057 deg, adaptive 0.63 deg; realtime adds latency, measured here 0.03-0.13 deg).
+    theta_err = np.degrees(np.abs(run.x[-last_s:, 2] - np.radians(3.27)).max())
+    print(f"{name}: |theta - theta_c| over the last second <= {theta_err:.3f} deg")
+    assert theta_err < 0.25
