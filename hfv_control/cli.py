@@ -15,7 +15,7 @@ from .config import SCENARIOS, run_parameters
 from .metrics import paper_row
 from .report import channel_table, comparison_table, write_json
 
-CSV_HEADER = ("t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2")
+CSV_HEADER = ("t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2", "u_applied")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,7 +62,7 @@ def result_dict(run, scenario: str) -> dict:
 
 
 def write_csv(path: str, run) -> None:
-    cols = np.column_stack([run.t, run.x, run.u, run.dhat, run.theta2])
+    cols = np.column_stack([run.t, run.x, run.u, run.dhat, run.theta2, run.u_applied])
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(CSV_HEADER)

@@ -29,7 +29,8 @@ from .ros_support import (NODE_SPECS, QOS_LOOP, QOS_LOOP_OUT, TOPIC_ADAPTATION, 
 SPECS = (VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + REFERENCE_SPECS + LAW_SPECS + INDI_SPECS + NODE_SPECS
          + CONTROLLER_NODE_SPECS)
 QDOT_INDEX = 1 + OUTPUT_LABELS.index("qdot")  # hfv/outputs data: [t, *OUTPUT_LABELS, *OUTPUTS_EXTRA]
-CMD_STAMP_INDEX = 1 + len(OUTPUT_LABELS) + 1  # ... the stamp of the command the plant flew last period
+APPLIED_INDEX = 1 + len(OUTPUT_LABELS)  # ... the elevator the plant flew over the last period
+CMD_STAMP_INDEX = APPLIED_INDEX + 1  # ... and the stamp of the command it came from
 ADAPTATION_LABEL = "t,theta1_alpha,theta1_q,theta1_theta,theta2,xm_alpha,xm_q,xm_theta"
 
 
@@ -56,8 +57,9 @@ class ControllerNode(ParamNode):
         self.create_subscription(Vector3Stamped, TOPIC_REFERENCE, self.on_reference, QOS_LOOP)
         # the measured pitch acceleration, for the incremental laws
         self.sub_out = self.create_subscription(Float64MultiArray, TOPIC_OUTPUTS, self.on_outputs, QOS_LOOP, raw=True)
-        self.qdots: dict[int, float] = {}
-        self.qdot_latest = 0.0
+        #: (qdot_meas, elevator flown over the last period or None) by stamp, from hfv/outputs
+        self.qdots: dict[int, tuple[float, float | None]] = {}
+        self.qdot_latest: tuple[float, float | None] = (0.0, None)
         self.fallback = False  # the observer fell silent: flying on without it until it is back
         self.waiting_since: float | None = None
         self.estimate_ns = -1
@@ -124,7 +126,7 @@ class ControllerNode(ParamNode):
             self.diag.count("rejected_outputs", f"rejected outputs {list(data)!r}: need {QDOT_INDEX + 1} finite values")
             return
         ns = int(round(data[0] * 1e9))
-        self.qdot_latest = data[QDOT_INDEX]
+        self.qdot_latest = (data[QDOT_INDEX], data[APPLIED_INDEX] if len(data) > APPLIED_INDEX else None)
         if self.awaiting_plant and len(data) > CMD_STAMP_INDEX and data[CMD_STAMP_INDEX] >= 0 \
                 and int(round(data[CMD_STAMP_INDEX] * 1e9)) >= self.start_ns:
             self.awaiting_plant = False
@@ -132,7 +134,7 @@ class ControllerNode(ParamNode):
                 f"the plant flies this controller's commands again (since {data[CMD_STAMP_INDEX]:.6f} s,"
                 f" seen at {data[0]:.6f} s): the law runs on from here")
         if self.p["mode"] == "lockstep" and ns >= self.k_ns:
-            self.qdots[ns] = data[QDOT_INDEX]
+            self.qdots[ns] = self.qdot_latest
             self.pump()
 
     def on_state(self, raw: bytes) -> None:
@@ -226,12 +228,12 @@ class ControllerNode(ParamNode):
         x = self.states.get(ns)
         if x is None:
             return
-        qdot = None
+        measured = None
         if self.ctrl.needs_qdot:
             if self.p["mode"] == "realtime":
-                qdot = np.array([self.qdot_latest])
+                measured = self.qdot_latest
             elif ns in self.qdots:
-                qdot = np.array([self.qdots[ns]])
+                measured = self.qdots[ns]
             else:
                 return
         if self.ctrl.uses_observer and not self.fallback:
@@ -253,13 +255,19 @@ class ControllerNode(ParamNode):
                 self.ctrl.dhat_prev = dhat.copy()
         else:
             self._swap_pending(x)
-        self.step(ns, x, dhat, qdot)
+        self.step(ns, x, dhat, measured)
         self.k_ns = ns + self.h_ns
 
-    def step(self, ns: int, x: np.ndarray, dhat: np.ndarray, qdot: np.ndarray | None = None) -> None:
+    def step(self, ns: int, x: np.ndarray, dhat: np.ndarray,
+             measured: tuple[float, float | None] | None = None) -> None:
+        """``u_k``; ``measured`` = (qdot at t_k, the elevator flown before it) for the indi laws."""
         th1, th2, xm = self.ctrl.adaptation()  # Theta_k, xm_k: the values u_k uses
         if finite(x[0]):
-            u = self.ctrl.step(x, self.r, dhat, qdot) if self.ctrl.needs_qdot else self.ctrl.step(x, self.r, dhat)
+            if self.ctrl.needs_qdot:
+                qdot, flown = measured
+                u = self.ctrl.step(x, self.r, dhat, np.array([qdot]), None if flown is None else np.array([flown]))
+            else:
+                u = self.ctrl.step(x, self.r, dhat)
             if finite(u):
                 self.u_good = u
             else:

@@ -41,8 +41,12 @@ on ``hfv/outputs`` with ``x_k`` (``hfv_plant.model.outputs(x_k, u_{k-1},
 d_{k-1})[4]``), and what the offline loop computes
 (:meth:`hfv_control.simulator.BatchPlant.qdot`). Using ``u_k`` or ``d_k`` there
 would be an algebraic loop (``u_k`` is being computed) or knowledge of the
-future. ``u_{k-1}`` in the increment is the controller's own previous command,
-i.e. the actuator is assumed to follow it (no saturation, no actuator lag).
+future. ``u_{k-1}`` in the increment is the elevator the plant *flew* over the
+last period when the caller passes it (``u_prev``: after the actuator's
+deflection and rate limits, ``hfv/outputs``' ``elevator_applied``; offline the
+same :class:`hfv_plant.actuator.ElevatorLimits`), otherwise the controller's own
+previous command. With the applied value a saturated elevator does not wind
+the increment up: the command stays one increment from what is flown.
 
 On the first step the filter states start at the first samples
 (``qdot_f,0 = qdot_meas,0``, ``u_f,0 = u_{-1} = 0``), as if the vehicle had been
@@ -127,11 +131,15 @@ class IndiController:
         self.started = False
         self.nu = np.zeros(n)
 
-    def step(self, x: np.ndarray, r: np.ndarray, dhat: np.ndarray, qdot: np.ndarray | None = None) -> np.ndarray:
-        """``u_k`` from ``x_k``, ``r_k``, ``dhat_k`` (N, 3) and ``qdot_meas,k`` (N,)."""
+    def step(self, x: np.ndarray, r: np.ndarray, dhat: np.ndarray, qdot: np.ndarray | None = None,
+             u_prev: np.ndarray | None = None) -> np.ndarray:
+        """``u_k`` from ``x_k``, ``r_k``, ``dhat_k`` (N, 3), ``qdot_meas,k`` (N,) and, if known,
+        the elevator ``u_prev`` (N,) flown over the last period (else the last command)."""
         if qdot is None:
             raise ValueError("the indi laws need the measured pitch acceleration qdot")
         qdot = np.asarray(qdot, dtype=float).reshape(-1)
+        if u_prev is not None:
+            self.u_prev = np.asarray(u_prev, dtype=float).reshape(-1)
         self.delta = self.delta + self.gain * ((dhat - self.dhat_prev) / self.h - self.delta)
         self.dhat_prev = dhat
         if not self.started or self.filter_gain == 1.0:

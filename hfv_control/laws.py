@@ -155,7 +155,8 @@ class Law:
         if self.observer is not None:
             self.observer.reset(x0)
 
-    def step(self, x: np.ndarray, r: np.ndarray, qdot: np.ndarray | None = None) -> np.ndarray:
+    def step(self, x: np.ndarray, r: np.ndarray, qdot: np.ndarray | None = None,
+             u_prev: np.ndarray | None = None) -> np.ndarray:
         """Steps 1-3 of the scheme: returns ``u_k``; ``self.dhat`` holds ``dhat_k``.
 
         ``qdot`` (N,) is the measured pitch acceleration at ``t_k``, used only by
@@ -164,7 +165,7 @@ class Law:
         if self.observer is not None:
             self.dhat = self.observer.estimate(x)
         if self.needs_qdot:
-            u = self.controller.step(x, r, self.dhat, qdot)
+            u = self.controller.step(x, r, self.dhat, qdot, u_prev)
         else:
             u = self.controller.step(x, r, self.dhat)
         if self.observer is not None:

@@ -106,6 +106,7 @@ class Collector(Node):
         self.dhat = np.full((n, 3), np.nan)
         self.adapt = np.full((n, 7), np.nan)
         self.y = np.full((n, 7), np.nan)
+        self.u_applied = np.full(n, np.nan)  # flown over [t_k, t_k+1]: from the outputs at t_k+1
         self.raw: dict[str, list[bytes]] = {topic: [] for topic, _ in self.TOPICS}
         self.decoded: dict[str, int] = {topic: 0 for topic, _ in self.TOPICS}
         self.done: dict | None = None
@@ -148,6 +149,8 @@ class Collector(Node):
                     k = self._k(int(round(m[0] * 1e9)))
                     if k is not None:
                         arr[topic][k] = m[1:8]
+                        if topic == TOPIC_OUTPUTS and k > 0 and len(m) > 8:
+                            self.u_applied[k - 1] = m[8]
                     continue
                 k = self._k(m[0])
                 if k is None:
@@ -227,7 +230,7 @@ def _result(p: Mapping[str, Any], c: Collector) -> Run:
     dhat = c.dhat if LAWS[p["law"]].observer else np.zeros((n, 3))
     r = np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
     run = Run(dict(p), plant.iy_ratio, t, c.x, c.u, c.d, dhat, c.adapt[:, 0:3], c.adapt[:, 3], c.adapt[:, 4:7],
-              c.y, r)
+              c.y, r, u_applied=c.u_applied)
     run.loop_wall_s = getattr(c, "loop_wall_s", float("nan"))  # stepping only, without start-up
     #: Steps without a command (realtime only: the controller was down; the plant held the last one).
     run.missing_commands = int(np.isnan(c.u).sum())

@@ -16,6 +16,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from hfv_plant.actuator import ElevatorLimits
 from hfv_plant.disturbance import disturbance_from_params
 from hfv_plant.integrate import LinearRK4
 from hfv_plant.model import Plant, aero_from_params, inertia_draw, outputs, vehicle_from_params
@@ -58,6 +59,8 @@ class Run:
     xm: np.ndarray
     y: np.ndarray = field(repr=False)
     r: np.ndarray = field(repr=False)
+    #: The elevator flown over [t_k, t_k+1] (after the plant's limits); NaN at k = N (never flown).
+    u_applied: np.ndarray | None = field(default=None, repr=False)
 
     def score(self) -> dict:
         p = self.params
@@ -220,6 +223,7 @@ class BatchRun:
     theta1: np.ndarray | None = None
     theta2: np.ndarray | None = None
     xm: np.ndarray | None = None
+    u_applied: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.params)
@@ -232,11 +236,12 @@ class BatchRun:
         plant = self.plant.plants[i]
         # measured at t_k with the inputs held over the period before it (none before t_0),
         # exactly what the plant node publishes on hfv/outputs
-        u_held = np.concatenate([[0.0], us[:-1]])
+        ua = self.u_applied[:, i]
+        u_held = np.concatenate([[0.0], ua[:-1]])
         d_held = np.vstack([np.zeros((1, 3)), ds[:-1]])
         y = outputs(xs, u_held, d_held, plant.a, plant.b, plant.vehicle)
         return Run(dict(self.params[i]), plant.iy_ratio, self.t, xs, us, ds, self.dhat[:, i],
-                   self.theta1[:, i], self.theta2[:, i], self.xm[:, i], y, self.r)
+                   self.theta1[:, i], self.theta2[:, i], self.xm[:, i], y, self.r, u_applied=ua)
 
     def theta_metrics(self, i: int) -> metrics.ChannelMetrics:
         """Metrics of run ``i``'s theta channel (the same function :meth:`Run.score` uses)."""
@@ -281,6 +286,8 @@ def simulate_batch(ps: Sequence[Mapping[str, Any]], *, record: str = "full",
         th1 = np.empty((n + 1, nrun, 3))
         th2 = np.empty((n + 1, nrun))
         xm = np.empty((n + 1, nrun, 3))
+        ua = np.full((n + 1, nrun), np.nan)
+    actuator = ElevatorLimits.from_params(p, h_ns)
     adaptive = getattr(law.controller, "mrac", None) is not None
     if full and not adaptive:
         a1, a2, am = law.controller.adaptation()
@@ -289,7 +296,7 @@ def simulate_batch(ps: Sequence[Mapping[str, Any]], *, record: str = "full",
     x = np.tile(np.asarray(p["x0"], dtype=float), (nrun, 1))
     law.reset(x)
     needs_qdot = law.needs_qdot
-    # Input and disturbance held over the period before t_k (none before t_0).
+    # Elevator flown and disturbance held over the period before t_k (none before t_0).
     u_held = np.zeros(nrun)
     d_held = np.zeros((nrun, 3))
     for k in range(n + 1):
@@ -298,15 +305,18 @@ def simulate_batch(ps: Sequence[Mapping[str, Any]], *, record: str = "full",
             a1, a2, am = law.controller.adaptation()
             th1[k], th2[k], xm[k] = a1, a2, am
         if needs_qdot:
-            u = law.step(x, r, qdot=plant.qdot(x, u_held, d_held))
+            u = law.step(x, r, qdot=plant.qdot(x, u_held, d_held), u_prev=u_held)
         else:
             u = law.step(x, r)
         theta[k] = x[:, 2]
         if full:
             xs[k], us[k], ds[k], dh[k] = x, u, d, law.dhat
+        u_fly = actuator.apply(u, u_held) if actuator.active else u
         if k < n:
-            x = plant.step(x, u, d)
-        u_held, d_held = u, d
+            if full:
+                ua[k] = u_fly
+            x = plant.step(x, u_fly, d)
+        u_held, d_held = u_fly, d
         if progress is not None and k % progress_every == 0:
             progress(k, n)
     if progress is not None:
@@ -314,6 +324,7 @@ def simulate_batch(ps: Sequence[Mapping[str, Any]], *, record: str = "full",
     out = BatchRun([dict(q) for q in ps], plant, plant.iy_ratio, t, r, theta)
     if full:
         out.x, out.u, out.d, out.dhat, out.theta1, out.theta2, out.xm = xs, us, ds, dh, th1, th2, xm
+        out.u_applied = ua
     return out
 
 

@@ -47,8 +47,10 @@ PLANT_NODE_SPECS = (
               choices=("end", "hold")),
     ParamSpec("lockstep.wait_for", "string_array", ("controller", "disturbance_injector"), "",
               "nodes whose 'ready' announcement the plant waits for before the first step"),
-    ParamSpec("elevator_limit_deg", "double", 0.0, "deg", "elevator deflection limit |u| (0: off)", 0.0, 90.0),
-    ParamSpec("elevator_rate_limit_deg_s", "double", 0.0, "deg/s", "elevator rate limit (0: off)", 0.0, 1.0e5),
+    ParamSpec("elevator_limit_deg", "double", 0.0, "deg",
+              "elevator deflection limit |u| the plant flies, offline too (0: off)", 0.0, 90.0),
+    ParamSpec("elevator_rate_limit_deg_s", "double", 0.0, "deg/s",
+              "elevator rate limit the plant flies, offline too (0: off)", 0.0, 1.0e5),
     ParamSpec("autostart", "bool", True, "", "start the flight as soon as every awaited node is ready"),
 )
 

@@ -7,7 +7,6 @@ with the latest inputs held.
 from __future__ import annotations
 
 import json
-import math
 import time
 from typing import Any, Mapping
 
@@ -25,6 +24,7 @@ from hfv_control.ros_support import (NODE_SPECS, QOS_LATCHED, QOS_LATCHED_LISTEN
                                      TOPIC_READY, TOPIC_STATE, ParamNode, finite, parse_joint_state_position,
                                      parse_vector3_stamped, run_node, set_stamp)
 from hfv_control.simulator import PlantStepper, build_plant, step_count
+from hfv_plant.actuator import ElevatorLimits
 from hfv_plant.model import AERO_SPECS, OUTPUT_LABELS, VEHICLE_SPECS, outputs
 from hfv_plant.parameters import PLANT_NODE_SPECS, RUN_SPECS, UNCERTAINTY_SPECS
 
@@ -73,6 +73,7 @@ class PlantNode(ParamNode):
         self.stepper = PlantStepper(self.model, p)
         self.h_ns = period_ns(p["control_rate_hz"])
         self.n_steps = step_count(p)
+        self.actuator = ElevatorLimits.from_params(p, self.h_ns)
         self.dirty = False
 
     def check_params(self, p: Mapping[str, Any]) -> None:
@@ -214,13 +215,7 @@ class PlantNode(ParamNode):
         self.integrate(u, d)
 
     def limit(self, u: np.ndarray) -> np.ndarray:
-        lim = math.radians(self.p["elevator_limit_deg"])
-        rate = math.radians(self.p["elevator_rate_limit_deg_s"]) * self.h_ns * 1e-9
-        v = u
-        if rate > 0.0:
-            v = np.clip(v, self.u_applied - rate, self.u_applied + rate)
-        if lim > 0.0:
-            v = np.clip(v, -lim, lim)
+        v = self.actuator.apply(u, self.u_applied)
         if v[0] != u[0]:
             self.saturated += 1
             self.diag.set("elevator_saturated_steps", self.saturated)

@@ -121,15 +121,17 @@ def test_csv(tmp_path, capsys):
     assert rc == 0
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
-    assert rows[0] == ["t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2"]
+    assert rows[0] == ["t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2", "u_applied"]
     data = np.array(rows[1:], dtype=float)
-    assert data.shape == (501, 9)  # N + 1 rows for N = 500 steps
+    assert data.shape == (501, 10)  # N + 1 rows for N = 500 steps
     np.testing.assert_allclose(data[:, 0], np.arange(501) * 1e-3, rtol=0, atol=1e-15)
     run = simulate(run_parameters("paper_harsh", law="hybrid", sets={"duration_s": 0.5}))
     np.testing.assert_array_equal(data[:, 1:4], run.x)          # lossless repr()
     np.testing.assert_array_equal(data[:, 4], run.u)
     np.testing.assert_array_equal(data[:, 5:8], run.dhat)
     np.testing.assert_array_equal(data[:, 8], run.theta2)
+    np.testing.assert_array_equal(data[:-1, 9], run.u[:-1])  # no limits: the command is flown
+    assert np.isnan(data[-1, 9])  # the last command is never flown
     assert np.ptp(data[:, 3]) > 1e-4 and np.ptp(data[:, 6]) > 1e-3
 
 

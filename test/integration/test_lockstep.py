@@ -87,3 +87,17 @@ def test_collector_parsers_match_rclpy_deserialisation():
             f = Float64MultiArray(data=list(data))
             f.layout.dim, f.layout.data_offset = dims, 3
             assert runner.parse_float64_multi_array(serialize_message(f)) == tuple(data)
+
+
+@pytest.mark.parametrize("law", ["hybrid", "indi_observer"])
+def test_elevator_limits_fly_the_same_through_the_nodes_as_offline(ros_domain, law):
+    """Deflection and rate limits in the plant node equal the offline actuator, bit for bit; the
+    incremental law takes the flown elevator from hfv/outputs, offline from the same actuator."""
+    p = harsh(2.0, law=law, elevator_limit_deg=0.1, elevator_rate_limit_deg_s=1.0)
+    ref = simulate(p)
+    ros = runner.run_in_process(p, timeout_s=120)
+    assert np.sum(ref.u_applied[:-1] != ref.u[:-1]) > 100, "the limits must bite in this test"
+    for name in ("x", "u", "dhat", "u_applied"):
+        np.testing.assert_array_equal(getattr(ros, name), getattr(ref, name), err_msg=name)
+    # outputs: offline evaluates them for the whole run at once (rounding differs in the last bits)
+    np.testing.assert_allclose(ros.y, ref.y, rtol=1e-12, atol=1e-12)

@@ -91,9 +91,12 @@ def test_offline_qdot_is_the_causal_measurement(monkeypatch):
     seen = []
     orig = IndiController.step
 
-    def spy(self, x, r, dhat, qdot=None):
+    flown = []
+
+    def spy(self, x, r, dhat, qdot=None, u_prev=None):
         seen.append(np.array(qdot))
-        return orig(self, x, r, dhat, qdot)
+        flown.append(np.array(u_prev))
+        return orig(self, x, r, dhat, qdot, u_prev)
 
     monkeypatch.setattr(IndiController, "step", spy)
     simulate(p)
@@ -103,6 +106,8 @@ def test_offline_qdot_is_the_causal_measurement(monkeypatch):
     d_held = np.vstack([np.zeros(3), run.d[:-1]])
     expect = outputs(run.x, u_held, d_held, plant.a, plant.b, plant.vehicle)[:, 4]
     np.testing.assert_allclose(seen, expect, rtol=0, atol=1e-12)
+    # ... and the elevator flown before t_k is u_{k-1} (no limits here), 0 before t_0
+    np.testing.assert_array_equal(np.concatenate(flown), u_held)
 
 
 @pytest.mark.parametrize("law", ["indi", "indi_observer"])
