@@ -147,6 +147,8 @@ class ControllerNode(ParamNode):
                                           " the law starts afresh from this state")
             self.start_ns = self.k_ns = ns
             self.awaiting_plant = ns > 0
+            if self.estimate_ns > ns:  # from an earlier run: not an estimate of this one
+                self.estimate_ns, self.dhat_latest = -1, np.zeros((1, 3))
             self.states.clear()
             self.estimates = {k: e for k, e in self.estimates.items() if k == ns}
             self.qdots = {k: q for k, q in self.qdots.items() if k == ns}

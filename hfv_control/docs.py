@@ -10,7 +10,8 @@ import sys
 
 from hfv_plant.disturbance import DISTURBANCE_SPECS
 from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS
-from hfv_plant.parameters import CONTROLLER_NODE_SPECS, LOOP_SPECS, PLANT_NODE_SPECS, RUN_SPECS, UNCERTAINTY_SPECS
+from hfv_plant.parameters import (ACTUATOR_SPECS, CONTROLLER_NODE_SPECS, LOOP_SPECS, PLANT_NODE_SPECS, RUN_SPECS,
+                                  UNCERTAINTY_SPECS)
 
 from .parameters import INDI_SPECS, LAW_SPECS, METRIC_SPECS, OBSERVER_SPECS, REFERENCE_SPECS, SCHEMA
 
@@ -30,6 +31,7 @@ GROUPS = (
     ("controller node", "controller", CONTROLLER_NODE_SPECS),
     ("observer", "observer", OBSERVER_SPECS),
     ("loop", "every node", LOOP_SPECS),
+    ("elevator actuator", "plant, observer", ACTUATOR_SPECS),
     ("plant node", "plant", PLANT_NODE_SPECS),
     ("metrics", "hfv-sim / scorer only", METRIC_SPECS),
 )

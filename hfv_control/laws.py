@@ -141,17 +141,26 @@ def observer_from_params(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray) -
 
 
 class Law:
-    """A complete law: observer (if any) and controller, with ``reset`` and ``step``."""
+    """A complete law: observer (if any) and controller, with ``reset`` and ``step``.
+
+    The observer integrates its model with the elevator *flown*: the command
+    through the plant's actuator limits (:class:`hfv_plant.actuator.ElevatorLimits`,
+    the same parameters), so that a saturated elevator is not read as a disturbance.
+    """
 
     def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
+        from hfv_plant.actuator import ElevatorLimits
         self.controller = make_controller(p, a0, b0)
         self.needs_qdot = self.controller.needs_qdot
         self.observer = observer_from_params(p, a0, b0) if self.controller.uses_observer else None
+        self.actuator = ElevatorLimits.from_params(p, period_ns(p["control_rate_hz"]))
         self.dhat = np.zeros((1, 3))
+        self.u_flown = np.zeros(1)
 
     def reset(self, x0: np.ndarray) -> None:
         self.controller.reset(x0)
         self.dhat = np.zeros_like(np.atleast_2d(x0), dtype=float)
+        self.u_flown = np.zeros(self.dhat.shape[0])
         if self.observer is not None:
             self.observer.reset(x0)
 
@@ -160,14 +169,18 @@ class Law:
         """Steps 1-3 of the scheme: returns ``u_k``; ``self.dhat`` holds ``dhat_k``.
 
         ``qdot`` (N,) is the measured pitch acceleration at ``t_k``, used only by
-        the laws whose ``needs_qdot`` is true (see :mod:`.indi` for its timing).
+        the laws whose ``needs_qdot`` is true (see :mod:`.indi` for its timing);
+        ``u_prev`` (N,) the elevator flown over the last period if the caller knows
+        it (else this law's own record of it, :attr:`u_flown`).
         """
+        flown_before = self.u_flown if u_prev is None else u_prev
         if self.observer is not None:
             self.dhat = self.observer.estimate(x)
         if self.needs_qdot:
-            u = self.controller.step(x, r, self.dhat, qdot, u_prev)
+            u = self.controller.step(x, r, self.dhat, qdot, flown_before)
         else:
             u = self.controller.step(x, r, self.dhat)
+        self.u_flown = self.actuator.apply(u, flown_before) if self.actuator.active else u
         if self.observer is not None:
-            self.observer.update(x, u)
+            self.observer.update(x, self.u_flown)
         return u

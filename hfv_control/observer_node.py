@@ -15,7 +15,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from hfv_plant.model import AERO_SPECS, OUTPUT_LABELS, VEHICLE_SPECS, aero_from_params, state_matrices, vehicle_from_params
-from hfv_plant.parameters import RUN_SPECS
+from hfv_plant.actuator import ElevatorLimits
+from hfv_plant.parameters import ACTUATOR_SPECS, RUN_SPECS
 
 from .laws import observer_from_params, period_ns
 from .parameters import OBSERVER_SPECS
@@ -25,7 +26,7 @@ from .ros_support import (NODE_SPECS, QOS_LOOP, QOS_LOOP_OUT, TOPIC_ELEVATOR, TO
 
 APPLIED_INDEX = 1 + len(OUTPUT_LABELS)  # hfv/outputs data: [t, *OUTPUT_LABELS, elevator_applied, ...]
 RATE_SPECS = tuple(s for s in RUN_SPECS if s.name == "control_rate_hz")
-SPECS = VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + OBSERVER_SPECS + NODE_SPECS
+SPECS = VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + OBSERVER_SPECS + NODE_SPECS + ACTUATOR_SPECS
 
 
 def nominal_model(p: Mapping[str, Any]):
@@ -42,9 +43,13 @@ class ObserverNode(ParamNode):
         # raw: see ros_support.parse_vector3_stamped
         self.sub_state = self.create_subscription(Vector3Stamped, TOPIC_STATE, self.on_state, QOS_LOOP, raw=True)
         self.sub_cmd = self.create_subscription(JointState, TOPIC_ELEVATOR, self.on_command, QOS_LOOP, raw=True)
-        # realtime: the elevator the plant flew (after its limits), not the latest command
+        # realtime: the elevator the plant flew (after its limits), from hfv/outputs
         self.sub_out = self.create_subscription(Float64MultiArray, TOPIC_OUTPUTS, self.on_outputs, QOS_LOOP, raw=True)
-        self.u_applied: float | None = None
+        self.flown_report: tuple[int, float] | None = None  # (stamp of the outputs, elevator flown before it)
+        #: Lockstep (and realtime without a report): the elevator flown, modelled with the
+        #: plant's actuator on the commands, as offline (laws.Law); None = not known yet (joined).
+        self.actuator = ElevatorLimits.from_params(self.p, period_ns(self.p["control_rate_hz"]))
+        self.u_flown: np.ndarray | None = np.zeros(1)
         self.obs = self.pending
         self.h_ns = period_ns(self.p["control_rate_hz"])
         self.states: dict[int, np.ndarray] = {}
@@ -65,6 +70,7 @@ class ObserverNode(ParamNode):
         self.pending = observer_from_params(p, a0, b0)  # raises on bad gains: the set is rejected
 
     def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
+        self.actuator = ElevatorLimits.from_params(self.p, period_ns(self.p["control_rate_hz"]))
         self.get_logger().info(f"observer retuned ({', '.join(changed)}): effective from the next step")
 
     def _swap_pending(self) -> None:
@@ -85,6 +91,8 @@ class ObserverNode(ParamNode):
             self.obs.reset(x)
             self.x_cur = x
             self.start_ns = self.k_ns = ns
+            self.u_flown = np.zeros(1) if ns == 0 else None
+            self.flown_report = None
             self.awaiting_command = False
             self.states.clear()
             self.cmds = {k: u for k, u in self.cmds.items() if k == ns}
@@ -115,8 +123,15 @@ class ObserverNode(ParamNode):
 
     def on_outputs(self, raw: bytes) -> None:
         data = parse_float64_multi_array(raw)
-        if self.p["mode"] == "realtime" and len(data) > APPLIED_INDEX and math.isfinite(data[APPLIED_INDEX]):
-            self.u_applied = data[APPLIED_INDEX]
+        if self.p["mode"] == "realtime" and len(data) > APPLIED_INDEX and finite(data):
+            self.flown_report = (int(round(data[0] * 1e9)), data[APPLIED_INDEX])
+
+    def fly(self, u: float) -> np.ndarray:
+        """The elevator the plant flies for command ``u`` (its actuator, from what it flew before)."""
+        cmd = np.array([u])
+        prev = cmd if self.u_flown is None else self.u_flown
+        self.u_flown = self.actuator.apply(cmd, prev) if self.actuator.active else cmd
+        return self.u_flown
 
     def pump(self) -> None:
         while True:
@@ -138,18 +153,26 @@ class ObserverNode(ParamNode):
             else:
                 if ns not in self.cmds:
                     return
-                self.obs.update(self.x_cur, np.array([self.cmds.pop(ns)]))
+                self.obs.update(self.x_cur, self.fly(self.cmds.pop(ns)))
                 self.k_ns = ns + self.h_ns
                 self.awaiting_command = False
 
     def realtime_step(self, ns: int, x: np.ndarray) -> None:
-        """Realtime: integrate z with the latest command, then estimate from the newest state."""
+        """Realtime: integrate z with the elevator flown over the last period, then estimate
+        from the newest state. Flown: the plant's report on hfv/outputs stamped ``ns`` (the
+        outputs come just before their state), else the latest command through the actuator."""
         if not finite(x[0]):
             self.diag.count("rejected_states", f"rejected non-finite state stamped {ns * 1e-9:.6f} s")
             return
         if ns != self.start_ns:
             self._swap_pending()
-            self.obs.update(self.x_cur, np.array([self.u_latest if self.u_applied is None else self.u_applied]))
+            report = self.flown_report
+            if report is not None and report[0] == ns:
+                self.u_flown = np.array([report[1]])
+                flown = self.u_flown
+            else:
+                flown = self.fly(self.u_latest)
+            self.obs.update(self.x_cur, flown)
         self.x_cur = x
         self.dhat = self.obs.estimate(x)
         self.publish(ns)

@@ -418,19 +418,22 @@ class NodeProcesses:
             self.commands[name] = cmd
             self._start(name, "wb")
 
-    def _start(self, name: str, mode: str) -> None:
+    def _start(self, name: str, mode: str, extra: Sequence[str] = ()) -> None:
         with open(Path(self.log_dir) / f"{name}.log", mode) as log:
-            self.procs[name] = subprocess.Popen(self.commands[name], env=self.env, stdout=log,
+            self.procs[name] = subprocess.Popen(self.commands[name] + list(extra), env=self.env, stdout=log,
                                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                                 preexec_fn=_die_with_parent, start_new_session=True)
 
-    def restart(self, name: str) -> None:
-        """Start node ``name`` again with the same parameters (its log goes on in the same file)."""
+    def restart(self, name: str, parameters: Mapping[str, Any] | None = None) -> None:
+        """Start node ``name`` again with the same parameters, or with ``parameters`` overriding
+        some (``-p NAME:=VALUE``); its log goes on in the same file."""
         if self.procs[name].poll() is None:
             raise RunError(f"node process '{name}' is still running: stop it before restarting it")
         with open(Path(self.log_dir) / f"{name}.log", "ab") as log:
             log.write(f"--- restarted by the runner (exit code {self.procs[name].returncode}) ---\n".encode())
-        self._start(name, "ab")
+        extra = [a for k, v in (parameters or {}).items()
+                 for a in ("-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}")]
+        self._start(name, "ab", extra)
 
     def dead(self) -> list[str]:
         return [n for n, pr in self.procs.items() if pr.poll() is not None]

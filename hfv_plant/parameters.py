@@ -27,7 +27,7 @@ LOOP_SPECS = (
     ParamSpec("mode", "string", "lockstep", "",
               "lockstep: the plant waits for every input of a step; realtime: wall-clock steps, inputs held",
               choices=("lockstep", "realtime")),
-    ParamSpec("step_timeout_s", "double", 5.0, "s", "wall time a lockstep input may be late before it is reported",
+    ParamSpec("step_timeout_s", "double", 5.0, "s", "wall time an input may be late (lockstep) or silent (realtime) before it is reported",
               0.0, 3600.0, low_open=True),
 )
 
@@ -40,6 +40,15 @@ CONTROLLER_NODE_SPECS = (
               "realtime: an estimate older than this many steps counts as lost (same fallback)", 1, 10 ** 9),
 )
 
+#: The elevator actuator (hfv_plant.actuator): the plant flies it, the observer models it
+#: (lockstep), the offline loop does both. Set it on both nodes (one parameter file does).
+ACTUATOR_SPECS = (
+    ParamSpec("elevator_limit_deg", "double", 0.0, "deg",
+              "elevator deflection limit |u| (0: off)", 0.0, 90.0),
+    ParamSpec("elevator_rate_limit_deg_s", "double", 0.0, "deg/s",
+              "elevator rate limit (0: off)", 0.0, 1.0e5),
+)
+
 #: The plant node only.
 PLANT_NODE_SPECS = (
     ParamSpec("lockstep.on_timeout", "string", "end", "",
@@ -47,12 +56,8 @@ PLANT_NODE_SPECS = (
               choices=("end", "hold")),
     ParamSpec("lockstep.wait_for", "string_array", ("controller", "disturbance_injector"), "",
               "nodes whose 'ready' announcement the plant waits for before the first step"),
-    ParamSpec("elevator_limit_deg", "double", 0.0, "deg",
-              "elevator deflection limit |u| the plant flies, offline too (0: off)", 0.0, 90.0),
-    ParamSpec("elevator_rate_limit_deg_s", "double", 0.0, "deg/s",
-              "elevator rate limit the plant flies, offline too (0: off)", 0.0, 1.0e5),
     ParamSpec("autostart", "bool", True, "", "start the flight as soon as every awaited node is ready"),
 )
 
 PLANT_SPECS = (VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + DISTURBANCE_SPECS + LOOP_SPECS
-               + PLANT_NODE_SPECS)
+               + ACTUATOR_SPECS + PLANT_NODE_SPECS)

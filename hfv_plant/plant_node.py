@@ -26,10 +26,11 @@ from hfv_control.ros_support import (NODE_SPECS, QOS_LATCHED, QOS_LATCHED_LISTEN
 from hfv_control.simulator import PlantStepper, build_plant, step_count
 from hfv_plant.actuator import ElevatorLimits
 from hfv_plant.model import AERO_SPECS, OUTPUT_LABELS, VEHICLE_SPECS, outputs
-from hfv_plant.parameters import PLANT_NODE_SPECS, RUN_SPECS, UNCERTAINTY_SPECS
+from hfv_plant.parameters import ACTUATOR_SPECS, PLANT_NODE_SPECS, RUN_SPECS, UNCERTAINTY_SPECS
 
 
-SPECS = VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + NODE_SPECS + PLANT_NODE_SPECS
+SPECS = (VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + NODE_SPECS + ACTUATOR_SPECS
+         + PLANT_NODE_SPECS)
 #: A perturbation command beyond this is not an elevator deflection but a fault (pi/2).
 ABSURD_ELEVATOR_RAD = 1.5707963267948966
 #: hfv/outputs data: the time, the measured outputs, then the elevator the plant applied over the
@@ -163,9 +164,9 @@ class PlantNode(ParamNode):
 
     def on_command(self, raw: bytes) -> None:
         ns, position = parse_joint_state_position(raw)
-        self._rejoined(TOPIC_ELEVATOR)
         if not self._accept(ns, TOPIC_ELEVATOR):
             return
+        self._rejoined(TOPIC_ELEVATOR)
         good = len(position) == 1 and finite(position) and abs(position[0]) <= ABSURD_ELEVATOR_RAD
         if not good:
             self.diag.count("rejected_commands", f"rejected elevator command {list(position)!r} stamped"
@@ -181,9 +182,9 @@ class PlantNode(ParamNode):
 
     def on_disturbance(self, raw: bytes) -> None:
         ns, v = parse_vector3_stamped(raw)
-        self._rejoined(TOPIC_DISTURBANCE)
         if not self._accept(ns, TOPIC_DISTURBANCE):
             return
+        self._rejoined(TOPIC_DISTURBANCE)
         d = np.array([v])
         if not finite(v):
             self.diag.count("rejected_disturbances", f"rejected non-finite disturbance stamped {ns * 1e-9:.6f} s:"

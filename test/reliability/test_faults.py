@@ -98,30 +98,35 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     """Kill a node mid-flight (SIGKILL) and start it again: the plant (realtime) flew on and takes it back.
 
     The default airframe is statically unstable (short-period pole +5.2 /s, time
-    constant 0.19 s): with the elevator frozen for the 0.5-3.5 s a Python node takes
+    constant 0.19 s): with the elevator frozen for the 1-4 s a Python node takes
     to restart and be discovered here, it departs (|alpha| in the hundreds of rad)
     before the controller is back. Even the mirror airframe (aero.cm_a < 0, stable)
-    drifts under the disturbance, and a fresh hybrid law started more than ~10 deg
-    off its command diverges (offline too: MRAC gains driven to their bounds). The
-    controller case therefore flies the stable airframe without the disturbance, so
-    that what is tested is the rejoin itself, whatever the restart takes.
+    drifts under the disturbance, and a fresh hybrid law started ~9 deg off its
+    command diverges (offline too: README, "A restarted node"). The controller case
+    therefore flies the stable airframe without the disturbance, and restarts the
+    controller with a new command (5 deg): only a controller that is flying again
+    gets theta there, a frozen elevator keeps it at 3.27 deg.
     """
     rate = 200.0
     sets = {"duration_s": 14.0, "mode": "realtime", "control_rate_hz": rate, "step_timeout_s": 0.5,
             "controller.estimate_stale_steps": 20}
+    restart_with = None
     if name == "controller":
         sets.update({"aero.cm_a": -run_parameters("paper_harsh")["aero.cm_a"], "disturbance.enabled": False})
+        restart_with = {"theta_c_deg": 5.0}
     p = run_parameters("paper_harsh", law="hybrid", sets=sets)
+    theta_c = (restart_with or p)["theta_c_deg"]
     k_kill = int(3.0 * rate)  # settled by then (ts ~2.4 s)
+    k_restart = k_kill + int(0.7 * rate)  # after step_timeout_s: the plant must have noticed
     state = {"killed": None, "restarted": None}
 
     def hook(procs, step):
         if state["killed"] is None and step >= k_kill:
             procs.procs[name].send_signal(signal.SIGKILL)
             state["killed"] = step
-        elif state["restarted"] is None and state["killed"] is not None and step >= state["killed"] + 40:
+        elif state["restarted"] is None and state["killed"] is not None and step >= k_restart:
             procs.procs[name].wait(timeout=10)
-            procs.restart(name)
+            procs.restart(name, restart_with)
             state["restarted"] = step
 
     logs = tmp_path / "logs"
@@ -135,21 +140,24 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     assert len(node_log) == 2, "one restart"
     assert "joining a run in progress at t =" in node_log[1]
     joined_s = float(node_log[1].split("joining a run in progress at t = ")[1].split(" s")[0])
-    # discovery of the new process takes 0.5-4 s here (Fast DDS): a late rejoin leaves too little flight
-    assert state["killed"] / rate < joined_s < p["duration_s"] - 6.0, joined_s
+    k_join = int(round(joined_s * rate))
+    # discovery of the new process takes 0.4-4 s here (Fast DDS): a later rejoin leaves too little flight
+    assert k_restart <= k_join < n - 6 * rate, joined_s
     print(f"{name}: killed at {state['killed'] / rate:.2f} s, restarted at {state['restarted'] / rate:.2f} s,"
           f" joined at {joined_s:.2f} s (simulated = wall time)")
-    k_join = int(round(joined_s * rate))
     if name == "controller":
         missing = np.isnan(run.u)
         assert run.missing_commands == missing.sum() > 0
         assert missing[k_kill + 20:k_join - 20].all(), "no command while the controller was down"
-        applied_s = float(node_log[1].split("the plant flies this controller's commands again (since ")[1].split(" s")[0])
-        assert joined_s <= applied_s < p["duration_s"] - 5.0, applied_s
-        k_applied = int(round(applied_s * rate)) + int(rate)
-        assert not missing[k_applied:].any(), "every command from shortly after the plant took it back to the end"
         assert "no hfv/elevator_cmd for" in plant_log and "holding the last one" in plant_log
         assert "hfv/elevator_cmd is published again at step" in plant_log
+        applied_s = float(node_log[1].split("the plant flies this controller's commands again (since ")[1]
+                          .split(" s")[0])
+        assert joined_s <= applied_s < p["duration_s"] - 5.0, applied_s
+        k_applied = int(round(applied_s * rate)) + int(rate)  # the first samples to a new reader can be ragged
+        assert not missing[k_applied:].any(), "every command from shortly after the plant took it back to the end"
+        # before the kill the first controller held 3.27 deg, and the frozen elevator kept it there
+        assert abs(np.degrees(run.x[k_kill, 2]) - p["theta_c_deg"]) < 0.1
     elif name == "disturbance_injector":
         missing = np.isnan(run.d[:, 0])
         assert "no hfv/disturbance for" in plant_log and "hfv/disturbance is published again" in plant_log
@@ -174,6 +182,6 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     # The restarted node is flying the vehicle again, observer included: over the last second
     # theta is well inside what the law achieves without the observer (offline, 200 Hz: hybrid
     # 0.057 deg, adaptive 0.63 deg; realtime adds latency, measured here 0.03-0.13 deg).
-    theta_err = np.degrees(np.abs(run.x[-last_s:, 2] - np.radians(3.27)).max())
+    theta_err = np.degrees(np.abs(run.x[-last_s:, 2] - np.radians(theta_c)).max())
     print(f"{name}: |theta - theta_c| over the last second <= {theta_err:.3f} deg")
     assert theta_err < 0.25

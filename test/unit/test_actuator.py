@@ -18,6 +18,9 @@ def test_limits_clip_the_rate_first_then_the_deflection():
     np.testing.assert_array_equal(act.apply(np.array([0.02, -0.02, 0.001]), np.zeros(3)), [0.004, -0.004, 0.001])
     # deflection after rate: 0.009 + 0.004 -> 0.013 -> 0.01
     np.testing.assert_array_equal(act.apply(np.array([0.05]), np.array([0.009])), [0.01])
+    # the order matters outside the limit (say it was just lowered live): rate first gives 0.01,
+    # deflection first would give clip(0) = 0, then 0.016
+    np.testing.assert_array_equal(act.apply(np.array([0.0]), np.array([0.02])), [0.01])
     assert ElevatorLimits(0.0, 0.0).active is False and act.active
     u = np.array([3.0])
     assert ElevatorLimits(0.0, 0.0).apply(u, np.zeros(1)) is u  # off: untouched
@@ -64,3 +67,25 @@ def test_indi_increments_from_the_flown_elevator_so_a_saturated_command_does_not
     wound = simulate(p)
     assert np.nanmax(np.abs(wound.u)) > 100.0 * lim
     assert run.score()["channels"]["theta"]["ov_pct"] < 0.6 * wound.score()["channels"]["theta"]["ov_pct"]
+
+
+def test_the_observer_models_the_flown_elevator_so_saturation_is_not_a_disturbance(monkeypatch):
+    """With a 0.1 deg limit the hybrid saturates; dhat2 against d2 after 2 s, against the unlimited
+    flight's: nearly as good with the flown elevator, ten times worse fed the commands."""
+    def dhat2_error(run):
+        return np.abs(run.dhat[2000:, 1] - run.d[2000:, 1]).max()
+
+    free = simulate(run_parameters("paper_harsh", law="hybrid", sets={"duration_s": 10.0}))
+    p = run_parameters("paper_harsh", law="hybrid", sets={"duration_s": 10.0, "elevator_limit_deg": 0.1})
+    limited = simulate(p)
+    assert np.sum(limited.u_applied[:-1] != limited.u[:-1]) > 1000
+    from hfv_control import laws
+    init = laws.Law.__init__
+
+    def blind(self, *a):  # the same flight, the observer fed the commands
+        init(self, *a)
+        self.actuator = ElevatorLimits(0.0, 0.0)
+    monkeypatch.setattr(laws.Law, "__init__", blind)
+    commanded = simulate(p)
+    assert dhat2_error(limited) < 5.0 * dhat2_error(free)
+    assert dhat2_error(commanded) > 20.0 * dhat2_error(free)
