@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import sys
 import time
 from pathlib import Path
@@ -21,43 +22,97 @@ SCENARIOS = ("paper_ideal", "paper_harsh")
 LAWS = ("nominal", "adaptive", "hybrid", "paper_literal")
 
 
+def _fly_through_nodes(task) -> tuple[int, dict, float]:
+    """One demo run through the nodes (a worker process): record, score from the bag, plot."""
+    i, scenario, law, out_dir, storage, sets = task
+    from .bag import score_bag
+    from .runner import run_in_process
+    from .scorer import plot_bag
+    t1 = time.monotonic()
+    bag = Path(out_dir) / f"{scenario}-{law}"
+    run_in_process(run_parameters(scenario, law=law, sets=sets), bag=str(bag), storage=storage, scenario=scenario, quiet=True)
+    res = score_bag(bag)  # scored from the bag alone, with the live run's functions
+    plot_bag(str(bag), str(Path(out_dir) / f"{scenario}-{law}.png"))
+    return i, res, time.monotonic() - t1
+
+
+def _worker_domain(domains) -> None:
+    """Each worker on its own ROS domain: two runs' identical topics must not meet."""
+    os.environ["ROS_DOMAIN_ID"] = str(domains.get(timeout=60))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+def _line(i: int, total: int, scenario: str, law: str, res: dict, seconds: float) -> str:
+    th = res["channels"]["theta"]
+    ts = f"{th['ts_s']:.2f} s" if th["settled"] else "not settled"
+    return (f"[{i + 1}/{total}] {scenario:<12} {law:<14} theta: ts {ts:<12} ess {th['ess']:.2e} rad"
+            f"  ov {th['ov_pct']:.2f} %   ({seconds:.1f} s)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="hfv-demo", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--offline", action="store_true", help="numpy core only: no nodes, no bags")
     ap.add_argument("--bags", default="bags", metavar="DIR", help="where the run's folder goes (default bags/)")
     ap.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
+    ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), metavar="N",
+                    help="runs through the nodes at once, each in its own process and ROS domain"
+                         " (ROS_DOMAIN_ID, ROS_DOMAIN_ID + 1, ...; default: 2, or 1 on one core)")
+    ap.add_argument("--scenarios", default=",".join(SCENARIOS), metavar="A,B",
+                    help=f"comma-separated (default {','.join(SCENARIOS)})")
+    ap.add_argument("--laws", default=",".join(LAWS), metavar="A,B", help=f"comma-separated (default {','.join(LAWS)})")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="flight time (default: the scenario's; the paper's tables assume it)")
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
     args = ap.parse_args(argv)
+    if args.jobs < 1:
+        ap.error(f"--jobs {args.jobs}: need at least 1")
+    from .config import SCENARIOS as KNOWN
+    from .laws import LAWS as KNOWN_LAWS
+    scenarios = [x for x in args.scenarios.split(",") if x]
+    laws = [x for x in args.laws.split(",") if x]
+    for what, names, known in (("scenario", scenarios, KNOWN), ("law", laws, KNOWN_LAWS)):
+        bad = [x for x in names if x not in known]
+        if bad or not names:
+            ap.error(f"--{what}s: unknown {', '.join(bad) or '(none given)'}; expected some of {', '.join(known)}")
+    sets = {} if args.duration is None else {"duration_s": args.duration}
     out_dir = None
     if not args.offline:
         out_dir = Path(args.bags) / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         out_dir.mkdir(parents=True, exist_ok=False)
         print(f"recording to {out_dir}/")
-    results = []
     t0 = time.monotonic()
-    total = len(SCENARIOS) * len(LAWS)
-    for scenario in SCENARIOS:
-        for law in LAWS:
-            p = run_parameters(scenario, law=law)
-            print(f"[{len(results) + 1}/{total}] {scenario:<12} {law:<14}", end="", flush=True)
+    tasks = [(i, scenario, law, str(out_dir), args.storage, sets)
+             for i, (scenario, law) in enumerate((s, lw) for s in scenarios for lw in laws)]
+    total = len(tasks)
+    by_index: dict[int, dict] = {}
+    if args.offline:
+        from .simulator import simulate
+        for i, scenario, law, *_ in tasks:
             t1 = time.monotonic()
-            if args.offline:
-                from .simulator import simulate
-                res = result_dict(simulate(p), scenario)
-            else:
-                from .bag import score_bag
-                from .runner import run_in_process
-                from .scorer import plot_bag
-                bag = out_dir / f"{scenario}-{law}"
-                run_in_process(p, bag=str(bag), storage=args.storage, scenario=scenario, quiet=True)
-                res = score_bag(bag)  # scored from the bag alone, with the live run's functions
-                plot_bag(str(bag), str(out_dir / f"{scenario}-{law}.png"))
-            results.append(res)
-            th = res["channels"]["theta"]
-            ts = f"{th['ts_s']:.2f} s" if th["settled"] else "not settled"
-            print(f" theta: ts {ts:<12} ess {th['ess']:.2e} rad  ov {th['ov_pct']:.2f} %"
-                  f"   ({time.monotonic() - t1:.1f} s)")
+            by_index[i] = result_dict(simulate(run_parameters(scenario, law=law, sets=sets)), scenario)
+            print(_line(i, total, scenario, law, by_index[i], time.monotonic() - t1), flush=True)
+    elif args.jobs == 1:
+        for task in tasks:
+            i, res, seconds = _fly_through_nodes(task)
+            by_index[i] = res
+            print(_line(i, total, task[1], task[2], res, seconds), flush=True)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        ctx = mp.get_context("spawn")  # fresh interpreters: no rclpy state forked
+        domains = ctx.Queue()
+        base = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+        for j in range(args.jobs):
+            domains.put((base + j) % 102)  # 0..101: the IDs safe with Linux's ephemeral ports
+        with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_worker_domain,
+                                 initargs=(domains,)) as pool:
+            futures = {pool.submit(_fly_through_nodes, t): t for t in tasks}
+            for fut in as_completed(futures):
+                i, res, seconds = fut.result()
+                by_index[i] = res
+                print(_line(i, total, futures[fut][1], futures[fut][2], res, seconds), flush=True)
+    results = [by_index[i] for i in range(total)]
     print()
     print("Table 3 (paper_harsh) and Table 4 (paper_ideal, hybrid): ours beside the paper's.")
     print("Scored channel: theta (control.md section 6); 'not settled' = outside the 2 % band at the end.")
@@ -65,9 +120,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(comparison_table(results, markdown=args.markdown))
     print()
     harsh = {r["law"]: r for r in results if r["scenario"] == "paper_harsh"}
-    print("Hybrid, paper_harsh, all channels:")
-    print(channel_table(harsh["hybrid"]))
-    where = "offline core" if args.offline else "through the ROS nodes in lockstep"
+    if "hybrid" in harsh:
+        print("Hybrid, paper_harsh, all channels:")
+        print(channel_table(harsh["hybrid"]))
+    where = "offline core" if args.offline else f"through the ROS nodes in lockstep, {args.jobs} at a time"
     print(f"\n{len(results)} runs in {time.monotonic() - t0:.1f} s ({where}).")
     if out_dir is not None:
         print(f"Bags: {out_dir}/<scenario>-<law>/ (MCAP + run.yaml); figures: {out_dir}/<scenario>-<law>.png")
