@@ -26,20 +26,100 @@ def _fly_through_nodes(task) -> tuple[int, dict, float]:
     """One demo run through the nodes (a worker process): record, score from the bag, plot."""
     i, scenario, law, out_dir, storage, sets = task
     from .bag import score_bag
-    from .runner import run_in_process
+    from .runner import RunInterrupted, run_in_process
     from .scorer import plot_bag
     t1 = time.monotonic()
     bag = Path(out_dir) / f"{scenario}-{law}"
-    run_in_process(run_parameters(scenario, law=law, sets=sets), bag=str(bag), storage=storage, scenario=scenario, quiet=True)
+    if _interrupted:
+        _leave()
+    try:
+        run_in_process(run_parameters(scenario, law=law, sets=sets), bag=str(bag), storage=storage,
+                       scenario=scenario, quiet=True)
+    except RunInterrupted:
+        _leave()  # the bag is closed (run_in_process's finally)
     res = score_bag(bag)  # scored from the bag alone, with the live run's functions
     plot_bag(str(bag), str(Path(out_dir) / f"{scenario}-{law}.png"))
+    if _interrupted:
+        _leave()
     return i, res, time.monotonic() - t1
+
+
+_in_worker = False  # True in a --jobs worker process
+_interrupted = False  # ... and there: SIGINT or SIGTERM seen
+
+
+def _leave() -> None:
+    """Interrupted: a worker leaves at once (taking no next run), the main process unwinds."""
+    if _in_worker:
+        os._exit(130)
+    raise KeyboardInterrupt
+
+
+def _on_signal(signum, frame) -> None:
+    """A flag for this module, and the runner's (the current run ends, its bag closed)."""
+    global _interrupted
+    _interrupted = True
+    from .runner import request_stop
+    request_stop(signum, frame)
 
 
 def _worker_domain(domains) -> None:
     """Each worker on its own ROS domain: two runs' identical topics must not meet."""
+    global _in_worker
+    _in_worker = True
+    import signal
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _on_signal)
     os.environ["ROS_DOMAIN_ID"] = str(domains.get(timeout=60))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+def _through_nodes(tasks, jobs: int, by_index: dict) -> None:
+    total = len(tasks)
+    if jobs == 1:
+        import signal
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, _on_signal)
+        for task in tasks:
+            i, res, seconds = _fly_through_nodes(task)
+            by_index[i] = res
+            print(_line(i, total, task[1], task[2], res, seconds), flush=True)
+        return
+    import multiprocessing as mp
+    import signal
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    ctx = mp.get_context("spawn")  # fresh interpreters: no rclpy state forked
+    domains = ctx.Queue()
+    base = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    for j in range(jobs):
+        domains.put((base + j) % 102)  # 0..101: the IDs safe with Linux's ephemeral ports
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM: as Ctrl-C
+    pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_domain, initargs=(domains,))
+    try:
+        futures = {pool.submit(_fly_through_nodes, t): t for t in tasks}
+        for fut in as_completed(futures):
+            i, res, seconds = fut.result()
+            by_index[i] = res
+            print(_line(i, total, futures[fut][1], futures[fut][2], res, seconds), flush=True)
+    except BaseException:
+        # Ctrl-C reaches the workers too (same process group): their runs stop and close their
+        # bags. Start nothing new, give them a moment, then make sure none is left behind.
+        workers = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for w in workers:  # if only this process was signalled (SIGTERM), pass it on
+            if w.is_alive():
+                try:
+                    os.kill(w.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + 15.0
+        for w in workers:
+            w.join(timeout=max(0.1, deadline - time.monotonic()))
+            if w.is_alive():
+                w.terminate()
+                w.join(timeout=5)
+        raise
+    pool.shutdown()
 
 
 def _line(i: int, total: int, scenario: str, law: str, res: dict, seconds: float) -> str:
@@ -92,26 +172,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             t1 = time.monotonic()
             by_index[i] = result_dict(simulate(run_parameters(scenario, law=law, sets=sets)), scenario)
             print(_line(i, total, scenario, law, by_index[i], time.monotonic() - t1), flush=True)
-    elif args.jobs == 1:
-        for task in tasks:
-            i, res, seconds = _fly_through_nodes(task)
-            by_index[i] = res
-            print(_line(i, total, task[1], task[2], res, seconds), flush=True)
     else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-        ctx = mp.get_context("spawn")  # fresh interpreters: no rclpy state forked
-        domains = ctx.Queue()
-        base = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
-        for j in range(args.jobs):
-            domains.put((base + j) % 102)  # 0..101: the IDs safe with Linux's ephemeral ports
-        with ProcessPoolExecutor(args.jobs, mp_context=ctx, initializer=_worker_domain,
-                                 initargs=(domains,)) as pool:
-            futures = {pool.submit(_fly_through_nodes, t): t for t in tasks}
-            for fut in as_completed(futures):
-                i, res, seconds = fut.result()
-                by_index[i] = res
-                print(_line(i, total, futures[fut][1], futures[fut][2], res, seconds), flush=True)
+        try:
+            _through_nodes(tasks, args.jobs, by_index)
+        except KeyboardInterrupt:
+            print(f"\nhfv-demo: interrupted: {len(by_index)} of {total} runs done; every bag"
+                  f" so far is closed and readable in {out_dir}/", file=sys.stderr)
+            return 130
     results = [by_index[i] for i in range(total)]
     print()
     print("Table 3 (paper_harsh) and Table 4 (paper_ideal, hybrid): ours beside the paper's.")

@@ -40,3 +40,37 @@ def test_parallel_demo_through_the_nodes_scores_each_bag_like_the_core(tmp_path,
         assert (run_dir / f"paper_harsh-{law}.png").stat().st_size > 10_000
         ref = simulate(run_parameters("paper_harsh", law=law, sets={"duration_s": 2.0})).score()
         assert score_bag(bag)["channels"] == ref["channels"]
+
+
+def test_ctrl_c_stops_a_parallel_demo_with_every_bag_readable(tmp_path, ros_domain):
+    """SIGINT to the whole process group (a terminal's Ctrl-C): exit 130 within seconds, no worker
+    left behind, no next run started, and every bag begun is closed and scores."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    exe = Path(sys.executable).parent / "hfv-demo"
+    proc = subprocess.Popen([str(exe), "--bags", str(tmp_path), "--scenarios", "paper_harsh",
+                             "--laws", "hybrid,nominal,adaptive", "--duration", "60", "--jobs", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and len([f for f in tmp_path.glob("*/*/*.mcap")
+                                               if f.stat().st_size > 100_000]) < 2:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGINT)
+    t0 = time.monotonic()
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()[-2000:]
+    assert time.monotonic() - t0 < 20
+    assert "interrupted: 0 of 3 runs done" in err.decode()
+    time.sleep(3)  # multiprocessing's resource tracker leaves last
+    left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    assert left == [], f"processes left behind: {left}"
+    bags = sorted(d.name for d in tmp_path.glob("*/*") if d.is_dir())
+    assert bags == ["paper_harsh-hybrid", "paper_harsh-nominal"], bags  # the third never started
+    for d in tmp_path.glob("*/*"):
+        if d.is_dir():
+            assert score_bag(d)["channels"]["theta"]["step"] > 0  # closed (metadata.yaml) and readable
