@@ -75,25 +75,39 @@ def _worker_domain(domains) -> None:
 
 
 def _through_nodes(tasks, jobs: int, by_index: dict) -> None:
-    total = len(tasks)
-    if jobs == 1:
-        import signal
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, _on_signal)
-        for task in tasks:
-            i, res, seconds = _fly_through_nodes(task)
-            by_index[i] = res
-            print(_line(i, total, task[1], task[2], res, seconds), flush=True)
-        return
+    """Fly ``tasks`` through the nodes, ``jobs`` at a time; this process's signal handlers are
+    borrowed for the duration (SIGINT and SIGTERM end the campaign) and given back."""
+    import signal
+    global _interrupted
+    _interrupted = False
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if jobs == 1:
+            for sig in saved:
+                signal.signal(sig, _on_signal)
+            for task in tasks:
+                i, res, seconds = _fly_through_nodes(task)
+                by_index[i] = res
+                print(_line(i, total=len(tasks), scenario=task[1], law=task[2], res=res, seconds=seconds),
+                      flush=True)
+        else:
+            signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM: as Ctrl-C
+            _in_pool(tasks, jobs, by_index)
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+
+
+def _in_pool(tasks, jobs: int, by_index: dict) -> None:
     import multiprocessing as mp
     import signal
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    total = len(tasks)
     ctx = mp.get_context("spawn")  # fresh interpreters: no rclpy state forked
     domains = ctx.Queue()
     base = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     for j in range(jobs):
         domains.put((base + j) % 102)  # 0..101: the IDs safe with Linux's ephemeral ports
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM: as Ctrl-C
     pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_domain, initargs=(domains,))
     try:
         futures = {pool.submit(_fly_through_nodes, t): t for t in tasks}
@@ -156,6 +170,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if bad or not names:
             ap.error(f"--{what}s: unknown {', '.join(bad) or '(none given)'}; expected some of {', '.join(known)}")
     sets = {} if args.duration is None else {"duration_s": args.duration}
+    try:  # every run's parameters are valid before anything flies
+        for scenario in scenarios:
+            run_parameters(scenario, law=laws[0], sets=sets)
+    except ValueError as e:
+        ap.error(str(e))
     out_dir = None
     if not args.offline:
         out_dir = Path(args.bags) / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")

@@ -19,19 +19,27 @@ def test_offline_demo_prints_the_core_numbers(capsys):
     assert re.search(rf"paper_harsh\s+hybrid\s+theta: ts {th['ts_s']:.2f} s\s+ess {th['ess']:.2e} rad", out)
 
 
-def test_demo_refuses_unknown_names(capsys):
+@pytest.mark.parametrize("args, message", [(["--laws", "hybrid,pid"], "unknown pid"),
+                                           (["--scenarios", "paper_hard"], "unknown paper_hard"),
+                                           (["--duration", "-1"], "'duration_s' = -1.0 is invalid"),
+                                           (["--jobs", "0"], "--jobs 0: need at least 1")])
+def test_demo_refuses_bad_arguments_before_flying(capsys, tmp_path, args, message):
     with pytest.raises(SystemExit) as e:
-        demo.main(["--offline", "--laws", "hybrid,pid"])
+        demo.main(["--bags", str(tmp_path)] + args)
     assert e.value.code == 2
-    assert "unknown pid" in capsys.readouterr().err
+    assert message in capsys.readouterr().err
+    assert not any(tmp_path.iterdir()), "nothing recorded"
 
 
 def test_parallel_demo_through_the_nodes_scores_each_bag_like_the_core(tmp_path, capsys, ros_domain):
     """Two runs at once, each worker on its own ROS domain: neither sees the other's topics
     (a crossed message would change the numbers, which equal the offline core's)."""
+    import signal
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     rc = demo.main(["--bags", str(tmp_path), "--scenarios", "paper_harsh", "--laws", "hybrid,nominal",
                     "--duration", "2", "--jobs", "2"])
     assert rc == 0
+    assert {sig: signal.getsignal(sig) for sig in handlers} == handlers, "signal handlers given back"
     out = capsys.readouterr().out
     assert "2 runs in" in out and "2 at a time" in out
     (run_dir,) = [d for d in tmp_path.iterdir() if d.is_dir()]
