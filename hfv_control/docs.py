@@ -23,7 +23,7 @@ GROUPS = (
     ("vehicle (Table 2)", "plant, observer, controller", VEHICLE_SPECS),
     ("aerodynamic coefficients", "plant, observer, controller", AERO_SPECS),
     ("uncertainty", "plant", UNCERTAINTY_SPECS),
-    ("run", "plant (control_rate_hz: every node)", RUN_SPECS),
+    ("run", "plant (control_rate_hz: also controller, observer)", RUN_SPECS),
     ("disturbance", "disturbance_injector", DISTURBANCE_SPECS),
     ("command", "controller", REFERENCE_SPECS),
     ("law", "controller", LAW_SPECS),

@@ -122,9 +122,14 @@ class ObserverNode(ParamNode):
         self.pump()
 
     def on_outputs(self, raw: bytes) -> None:
+        if self.p["mode"] != "realtime":
+            return  # lockstep models the elevator from the commands (as offline)
         data = parse_float64_multi_array(raw)
-        if self.p["mode"] == "realtime" and len(data) > APPLIED_INDEX and finite(data):
-            self.flown_report = (int(round(data[0] * 1e9)), data[APPLIED_INDEX])
+        if len(data) <= APPLIED_INDEX or not finite(data):
+            self.diag.count("rejected_outputs", f"rejected outputs {list(data)!r}: need {APPLIED_INDEX + 1} finite"
+                            " values; modelling the elevator from the commands")
+            return
+        self.flown_report = (int(round(data[0] * 1e9)), data[APPLIED_INDEX])
 
     def fly(self, u: float) -> np.ndarray:
         """The elevator the plant flies for command ``u`` (its actuator, from what it flew before)."""
