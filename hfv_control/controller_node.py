@@ -186,8 +186,7 @@ class ControllerNode(ParamNode):
     def fall_back(self, why: str) -> None:
         """Fly on without the observer's estimate (dhat = 0): hybrid becomes adaptive."""
         self.fallback = True
-        self.ctrl.delta = np.zeros_like(self.ctrl.delta)  # no derivative kick from dhat -> 0
-        self.ctrl.dhat_prev = np.zeros_like(self.ctrl.dhat_prev)
+        self.ctrl.restart_dhat_rate(np.zeros_like(self.ctrl.dhat_prev))  # no kick from dhat -> 0
         self.diag.count("observer_lost", f"{why}: falling back to law '{self.p['law']}' without the observer"
                         " (dhat = 0) until it is back", level=2, log_every=1)
 
@@ -198,8 +197,7 @@ class ControllerNode(ParamNode):
     def resume(self, ns: int, dhat: np.ndarray) -> None:
         """The observer is back (restarted, or it was only late): use its estimate again."""
         self.fallback = False
-        self.ctrl.delta = np.zeros_like(self.ctrl.delta)  # no derivative kick from 0 -> dhat
-        self.ctrl.dhat_prev = dhat.copy()
+        self.ctrl.restart_dhat_rate(dhat)  # no kick from 0 -> dhat
         self.diag.count("observer_rejoined", f"hfv/disturbance_estimate is back at {ns * 1e-9:.6f} s:"
                         f" law '{self.p['law']}' uses the observer again", log_every=1)
 
@@ -254,7 +252,7 @@ class ControllerNode(ParamNode):
             self._swap_pending(x)
             self.ctrl.reset(x)
             if ns > 0:  # joining: the estimate is already there, no derivative kick from 0 -> dhat
-                self.ctrl.dhat_prev = dhat.copy()
+                self.ctrl.restart_dhat_rate(dhat)
         else:
             self._swap_pending(x)
         self.step(ns, x, dhat, measured)

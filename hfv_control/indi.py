@@ -56,13 +56,12 @@ Everything is batched over N runs: ``x`` (N, 3), ``qdot`` (N,).
 """
 from __future__ import annotations
 
-import math
 from typing import Any, Mapping
 
 import numpy as np
 
 from .inversion import AffineInversion, Cascade
-from .laws import LAWS, period_ns
+from .laws import ControllerBase
 
 
 class PitchAccelerationCommand(AffineInversion):
@@ -83,7 +82,7 @@ class PitchAccelerationCommand(AffineInversion):
         self.w_theta, self.w_q = wt, wq
 
 
-class IndiController:
+class IndiController(ControllerBase):
     """Step 2 of the scheme for the indi laws; the interface of
     :class:`hfv_control.laws.Controller` plus the measured pitch acceleration::
 
@@ -98,14 +97,11 @@ class IndiController:
     needs_qdot = True
 
     def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
-        self.spec = LAWS[p["law"]]
+        super().__init__(p)
         if self.spec.inversion != "indi":
             raise ValueError(f"law {p['law']!r} is not an indi law")
         if b0[1] == 0.0:
             raise ValueError("INDI needs B0[1] != 0 (no elevator pitch authority)")
-        self.h = period_ns(p["control_rate_hz"]) * 1e-9
-        tau = p["cascade.dhat_dot_tau_steps"] * self.h
-        self.gain = self.h / (tau + self.h)
         tau_f = p["indi.filter_tau_s"]
         self.filter_tau = tau_f
         self.filter_gain = self.h / (tau_f + self.h)
@@ -113,23 +109,17 @@ class IndiController:
         self.command = PitchAccelerationCommand(w_theta=p["cascade.w_theta"], w_q=p["cascade.w_q"])
         # The nominal closed loop INDI reproduces exactly (inner loop ideal): the cascade's.
         self.am = Cascade(a0, b0, w_theta=p["cascade.w_theta"], w_q=p["cascade.w_q"]).closed_loop_matrix(a0, b0)
-        self.mrac = None
         self.reset(np.zeros(3))
 
-    @property
-    def uses_observer(self) -> bool:
-        return self.spec.observer
-
-    def reset(self, x0: np.ndarray) -> None:
-        x0 = np.atleast_2d(np.asarray(x0, float))
+    def reset(self, x0: np.ndarray) -> np.ndarray:
+        x0 = super().reset(x0)
         n = x0.shape[0]
-        self.dhat_prev = np.zeros_like(x0)
-        self.delta = np.zeros_like(x0)
         self.u_prev = np.zeros(n)
         self.u_f = np.zeros(n)
         self.qdot_f = np.zeros(n)
         self.started = False
         self.nu = np.zeros(n)
+        return x0
 
     def step(self, x: np.ndarray, r: np.ndarray, dhat: np.ndarray, qdot: np.ndarray | None = None,
              u_prev: np.ndarray | None = None) -> np.ndarray:
@@ -140,8 +130,7 @@ class IndiController:
         qdot = np.asarray(qdot, dtype=float).reshape(-1)
         if u_prev is not None:
             self.u_prev = np.asarray(u_prev, dtype=float).reshape(-1)
-        self.delta = self.delta + self.gain * ((dhat - self.dhat_prev) / self.h - self.delta)
-        self.dhat_prev = dhat
+        self.dhat_rate(dhat)
         if not self.started or self.filter_gain == 1.0:
             self.qdot_f = qdot
             self.u_f = self.u_prev
@@ -153,8 +142,3 @@ class IndiController:
         u = self.u_f + (self.nu - self.qdot_f) / self.b0q
         self.u_prev = u
         return u
-
-    def adaptation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The neutral ``(Theta1, Theta2, xm)``: the indi laws do not adapt."""
-        n = self.delta.shape[0]
-        return np.zeros((n, 3)), np.ones(n), np.full((n, 3), math.nan)

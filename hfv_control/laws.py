@@ -61,25 +61,66 @@ def reference_from_params(p: Mapping[str, Any]) -> np.ndarray:
     return np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
 
 
-class Controller:
-    """Step 2 of the scheme for one law; batched over N runs."""
+class ControllerBase:
+    """What step 2 of every law shares (batched over N runs): the law's spec, the period, and
+    ``delta``, the filtered backward difference of ``dhat`` (``dhat3_dot``, control.md 5)."""
 
-    #: The classic laws do not use the measured pitch acceleration.
+    #: Only the incremental laws use the measured pitch acceleration.
     needs_qdot = False
+    #: The adaptive laws' MRAC (None: no adaptation).
+    mrac: MRAC | None = None
 
-    def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
+    def __init__(self, p: Mapping[str, Any]):
         self.spec = LAWS[p["law"]]
-        if self.spec.inversion == "indi":
-            raise ValueError(f"law {p['law']!r} is incremental: build it with make_controller()")
         self.h = period_ns(p["control_rate_hz"]) * 1e-9
         tau = p["cascade.dhat_dot_tau_steps"] * self.h
         self.gain = self.h / (tau + self.h)
+
+    @property
+    def uses_observer(self) -> bool:
+        return self.spec.observer
+
+    def reset(self, x0: np.ndarray) -> np.ndarray:
+        """Zero the dhat filter (and the MRAC's state from ``x0``); returns ``x0`` as (N, 3)."""
+        x0 = np.atleast_2d(np.asarray(x0, float))
+        self.dhat_prev = np.zeros_like(x0)
+        self.delta = np.zeros_like(x0)
+        if self.mrac is not None:
+            self.mrac.reset(x0)
+        return x0
+
+    def dhat_rate(self, dhat: np.ndarray) -> np.ndarray:
+        """Advance the filtered ``dhat`` derivative with ``dhat_k``; returns ``delta_k``."""
+        self.delta = self.delta + self.gain * ((dhat - self.dhat_prev) / self.h - self.delta)
+        self.dhat_prev = dhat
+        return self.delta
+
+    def restart_dhat_rate(self, dhat: np.ndarray) -> None:
+        """Take ``dhat`` as the current estimate with no derivative (an estimate that appears,
+        vanishes or is taken over mid-flight must not kick the command)."""
+        self.delta = np.zeros_like(self.delta)
+        self.dhat_prev = np.array(dhat, dtype=float)
+
+    def adaptation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Theta1, Theta2, xm)``; the neutral values for non-adaptive laws."""
+        if self.mrac is None:
+            n = self.delta.shape[0]
+            return np.zeros((n, 3)), np.ones(n), np.full((n, 3), math.nan)
+        return self.mrac.theta1, self.mrac.theta2, self.mrac.xm
+
+
+class Controller(ControllerBase):
+    """Step 2 of the scheme for the (non-incremental) laws; batched over N runs."""
+
+    def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
+        super().__init__(p)
+        if self.spec.inversion == "indi":
+            raise ValueError(f"law {p['law']!r} is incremental: build it with make_controller()")
         if self.spec.inversion == "cascade":
             self.inversion = Cascade(a0, b0, w_theta=p["cascade.w_theta"], w_q=p["cascade.w_q"])
         else:
             self.inversion = PaperLiteral(a0, b0, k=p["literal.k"])
         self.am = self.inversion.closed_loop_matrix(a0, b0)
-        self.mrac = None
         if self.spec.adaptive:
             source = p["adaptive.p_source"]
             if source == "auto":
@@ -93,21 +134,9 @@ class Controller:
                              theta1_max=p["adaptive.theta1_max"])
         self.reset(np.zeros(3))
 
-    @property
-    def uses_observer(self) -> bool:
-        return self.spec.observer
-
-    def reset(self, x0: np.ndarray) -> None:
-        x0 = np.atleast_2d(np.asarray(x0, float))
-        self.dhat_prev = np.zeros_like(x0)
-        self.delta = np.zeros_like(x0)
-        if self.mrac is not None:
-            self.mrac.reset(x0)
-
     def step(self, x: np.ndarray, r: np.ndarray, dhat: np.ndarray) -> np.ndarray:
         """``u_k`` from ``x_k``, ``r_k`` and ``dhat_k`` (all (N, 3))."""
-        self.delta = self.delta + self.gain * ((dhat - self.dhat_prev) / self.h - self.delta)
-        self.dhat_prev = dhat
+        self.dhat_rate(dhat)
         u_ndi = self.inversion.u_ndi(x, r, dhat, self.delta)
         if self.mrac is None:
             return u_ndi
@@ -115,13 +144,6 @@ class Controller:
         u_ndi_m = self.inversion.u_ndi(self.mrac.xm, r, dhat, self.delta)
         self.mrac.update(x, u_ndi, u_ndi_m, dhat)
         return u
-
-    def adaptation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(Theta1, Theta2, xm)``; the neutral values for non-adaptive laws."""
-        if self.mrac is None:
-            n = self.delta.shape[0]
-            return np.zeros((n, 3)), np.ones(n), np.full((n, 3), math.nan)
-        return self.mrac.theta1, self.mrac.theta2, self.mrac.xm
 
 
 def make_controller(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):

@@ -60,3 +60,48 @@ def test_plant_survives_stale_duplicated_future_empty_and_absurd_commands(ros_co
     assert all(math.isfinite(v) for s in feeder.states.values() for v in s)
     assert diag.wait_for(ex, "plant", "rejected_commands", publish=plant.diag.publish) == "3"
     assert diag.values["plant"]["stale_elevator_cmd"] == "1"
+
+
+def test_realtime_observer_integrates_the_reported_elevator_and_counts_malformed_outputs(ros_context):
+    """Realtime: z integrates with the elevator the plant reports for that step; a malformed
+    report is counted and the elevator modelled from the command instead (the offline way)."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    from hfv_control import observer_node
+    from hfv_control.laws import observer_from_params
+    from hfv_control.runner import node_parameters
+    from hfv_control.observer_node import nominal_model
+    from hfv_plant.model import OUTPUT_LABELS
+
+    p = harsh(1.0, mode="realtime", elevator_limit_deg=0.1)
+    h = period_ns(p["control_rate_hz"])
+    node = observer_node.ObserverNode(context=ros_context, enable_rosout=False,
+                                      parameter_overrides=node_parameters(observer_node.SPECS, p))
+    ref = observer_from_params(p, *nominal_model(p))
+    try:
+        def outputs(ns, data):
+            node.on_outputs(serialize_message(Float64MultiArray(data=[ns * 1e-9, *data])))
+
+        def state(ns, x):
+            m = observer_node.Vector3Stamped()
+            set_stamp(m.header.stamp, ns)
+            m.vector.x, m.vector.y, m.vector.z = x
+            node.on_state(serialize_message(m))
+
+        x0, x1, x2 = [0.01, 0.0, 0.02], [0.011, 0.001, 0.02], [0.012, 0.002, 0.021]
+        state(0, x0)
+        ref.reset(np.array([x0]))
+        ref.estimate(np.array([x0]))
+        node.u_latest = 0.05  # a command far beyond the 0.1 deg limit
+        outputs(h, [0.0] * len(OUTPUT_LABELS) + [0.0012, 0.0])  # the plant reports what it flew
+        state(h, x1)
+        ref.update(np.array([x0]), np.array([0.0012]))
+        np.testing.assert_array_equal(node.dhat, ref.estimate(np.array([x1])))
+        outputs(2 * h, [0.0] * 3)  # malformed: too short
+        assert node.diag.counts["rejected_outputs"] == 1
+        state(2 * h, x2)  # no report for this step: the command through the actuator model
+        ref.update(np.array([x1]), np.clip(np.array([0.05]), -math.radians(0.1), math.radians(0.1)))
+        np.testing.assert_array_equal(node.dhat, ref.estimate(np.array([x2])))
+    finally:
+        node.destroy_node()
