@@ -31,8 +31,8 @@ def rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def campaign(runs: int, dur: float, workers: int, backend: str = "local") -> float:
-    c = Campaign(laws=("hybrid",), runs=runs, vary=VARY, sets=(f"duration_s={dur}",), chunk_size=1000)
+def campaign(runs: int, dur: float, workers: int, backend: str = "local", sets: tuple = ()) -> float:
+    c = Campaign(laws=("hybrid",), runs=runs, vary=VARY, sets=(f"duration_s={dur}", *sets), chunk_size=1000)
     t0 = time.perf_counter()
     run_campaign(c, workers=workers, backend=backend, progress="off")
     return time.perf_counter() - t0
@@ -58,6 +58,15 @@ def main(argv=None) -> int:
     if not args.quick:
         print(f"goal: 1000 runs x 20 s <= 1.5 s on 2 cores: {tn:.2f} s ({'met' if tn <= 1.5 else 'not met'})")
     print(f"goal: parallel speed-up >= 1.8x: {t1 / tn:.2f}x ({'met' if t1 / tn >= 1.8 else 'not met'})")
+    # Where a run-step's time goes: the libm calls (the disturbance's three sines, the observer's
+    # three tanh) are what the arithmetic cannot do without; the same campaign without them.
+    no_sin = campaign(1000, dur, cores, sets=("disturbance_scale=0",))
+    no_libm = campaign(1000, dur, cores, sets=("disturbance_scale=0", "observer.switching=sign"))
+    steps = 1000 * (20001 if not args.quick else 2001)
+    print(f"{'1000 runs without the sines':<40} {no_sin:8.2f} s  (the 3 sines: {(tn - no_sin) / steps * cores * 1e9:.0f} ns"
+          f" of a run-step's {tn / steps * cores * 1e9:.0f} ns per core)")
+    print(f"{'... and with sign for tanh':<40} {no_libm:8.2f} s  (the 3 tanh: {(no_sin - no_libm) / steps * cores * 1e9:.0f} ns;"
+          f" the rest of the step: {no_libm / steps * cores * 1e9:.0f} ns)")
 
     print(f"\nscale ({cores} workers; peak resident memory after each)")
     print(f"{'runs':>8} {'backend':>8} {'seconds':>9} {'s per 1k runs':>14} {'peak RSS MiB':>13}")

@@ -1,12 +1,15 @@
-"""What the compiled step costs before it runs: its compile time, cold and warm, and a node's start-up.
+"""What the compiled step costs before it runs: its build times, cold and warm, and a node's start-up.
 
-1. the kernels compiled into an empty numba cache (cold) and loaded from it (warm), in fresh
-   processes (``python -m hfv_control.tools.warm`` with ``NUMBA_CACHE_DIR`` a new directory);
+1. the ahead-of-time build of the kernels (``hfv_kernels.aot.build`` into a new directory), and
+   numba's JIT compiling every kernel into an empty cache (cold) and loading them from it (warm),
+   in fresh processes (``warm()`` with ``HFV_KERNELS=jit`` and ``NUMBA_CACHE_DIR`` a new
+   directory);
 2. a controller node's start-up in a fresh process: from the first line until it has answered the
    first state (``hfv/state`` at t = 0, from a probe node in the same process) with its command:
    imports, ``rclpy.init``, the node with its parameters, discovery and the first law step,
-   with the kernels loading in the background as a node does; against the same with the pure-numpy core of a reference
-   commit (``--ref``, default ``git merge-base HEAD origin/main`` or ``HEAD~``, checked out in a
+   with the kernels loading in the background as a node does. This tree with the AOT build (what
+   a node uses) and with the JIT (``HFV_KERNELS=jit``: no build), against the same with the
+   pure-numpy core of a reference commit (``--ref``, default ``HEAD~``, checked out in a
    temporary worktree): goal, at most 1 s slower on a warm cache.
 """
 from __future__ import annotations
@@ -83,18 +86,25 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args(argv)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(ROOT))
+    sys.path.insert(0, str(ROOT))
+    from hfv_kernels.aot import EXPORTS
+    with tempfile.TemporaryDirectory(prefix="hfv-aot-") as into:
+        aot = run(f"from hfv_kernels import aot; aot.build(into={into!r})", env, ROOT)
     with tempfile.TemporaryDirectory(prefix="hfv-numba-") as cache:
-        cenv = dict(env, NUMBA_CACHE_DIR=cache)
+        cenv = dict(env, NUMBA_CACHE_DIR=cache, HFV_KERNELS="jit")
         cold = run("from hfv_control.tools.warm import warm; warm()", cenv, ROOT)
         warm = statistics.median(run("from hfv_control.tools.warm import warm; warm()", cenv, ROOT)
                                  for _ in range(args.rounds))
-    print(f"kernels, compile into an empty cache (cold): {cold:6.1f} s (one fresh process, every law)")
-    print(f"kernels, load from the cache (warm):          {warm:6.1f} s (median of {args.rounds}; the process's"
+    print(f"kernels, the AOT build (numba.pycc, {len(EXPORTS)} functions): {aot:6.1f} s (one fresh process)")
+    print(f"kernels, JIT into an empty cache (cold):      {cold:6.1f} s (one fresh process, every law)")
+    print(f"kernels, JIT from the cache (warm):           {warm:6.1f} s (median of {args.rounds}; the process's"
           " imports included)")
     ours = statistics.median(run(NODE_START, env, ROOT) for _ in range(args.rounds))
+    jit = statistics.median(run(NODE_START, dict(env, HFV_KERNELS="jit"), ROOT) for _ in range(args.rounds))
     ref = reference(args.ref)
     if ref is None:
-        print(f"controller node start-up: {ours:.2f} s (no reference commit to compare with)")
+        print(f"controller node start-up: {ours:.2f} s with the AOT build, {jit:.2f} s with the JIT"
+              " (no reference commit to compare with)")
         return 0
     sha, path = ref
     try:
@@ -103,7 +113,8 @@ def main(argv=None) -> int:
         subprocess.run(["git", "worktree", "remove", "--force", str(path)], cwd=ROOT, capture_output=True)
     print(f"controller node start-up (fresh process until it answers the first state), median of"
           f" {args.rounds}:")
-    print(f"  this tree (compiled core, warm cache) {ours:6.2f} s")
+    print(f"  this tree, AOT build (what nodes use) {ours:6.2f} s")
+    print(f"  this tree, JIT (warm numba cache)     {jit:6.2f} s")
     print(f"  {sha[:10]} (numpy core)             {theirs:6.2f} s")
     print(f"goal: a node starts at most 1 s slower on a warm cache: {ours - theirs:+.2f} s"
           f" ({'met' if ours - theirs <= 1.0 else 'not met'})")

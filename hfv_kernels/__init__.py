@@ -1,22 +1,72 @@
 """The compiled step (:mod:`hfv_kernels.step`): the lowest layer, imported by hfv_plant and hfv_control.
 
-``from hfv_kernels import K`` gives the kernels module on first use rather than at import:
-importing numba and loading its cache take about a second and a half, which a node spends in
-the background while it starts and is discovered (``hfv_plant.ros.spin.warm_in_background``),
-instead of before it.
+``from hfv_kernels import K`` gives the kernels on first use rather than at import. Each function
+comes from the ahead-of-time build of ``step.py`` when there is an up-to-date one
+(:mod:`hfv_kernels.aot`: no numba import, so a node starts in what the numpy core took), else
+from numba's JIT and its cache (importing numba and loading the cache take about a second and a
+half, which a node spends in the background while it starts and is discovered:
+``hfv_plant.ros.spin.warm_in_background``). The threaded campaign (``fly_parallel``) is always
+the JIT's. The layout constants come from the build when it serves, so they match its code.
 """
 
 
 class _Kernels:
-    """The :mod:`hfv_kernels.step` module, imported when an attribute is first needed; each
-    attribute is then kept on this object, so later look-ups cost what a module's do."""
+    """The kernels: an attribute is looked up once (the AOT build, the pure helpers below, then
+    :mod:`hfv_kernels.step`) and then kept on this object, so later look-ups cost what a
+    module's do."""
+
+    def __init__(self):
+        self._compiled = None
+        self._searched = False
+
+    @property
+    def compiled(self):
+        """The AOT build in use (:class:`hfv_kernels.aot.Compiled`), or None."""
+        if not self._searched:
+            from hfv_kernels import aot
+            self._compiled = aot.load()
+            self._searched = True
+        return self._compiled
+
+    @property
+    def source(self) -> str:
+        """Where the per-step functions come from: ``aot <path>`` or ``jit``."""
+        return f"aot {self.compiled.path}" if self.compiled is not None else "jit"
 
     def __getattr__(self, name: str):
-        from hfv_kernels import step
-        value = getattr(step, name)
+        if name.startswith("_"):
+            raise AttributeError(name)
+        c = self.compiled
+        if c is not None and name in c.functions:
+            value = c.functions[name]
+        elif c is not None and name in c.constants:
+            value = c.constants[name]
+        elif name in _HELPERS:
+            value = _HELPERS[name]
+        else:
+            from hfv_kernels import step
+            value = getattr(step, name)
         setattr(self, name, value)
         return value
 
+
+def as_cfg(values):
+    """A configuration array for these kernels."""
+    import numpy as np
+    return np.ascontiguousarray(np.asarray(values, dtype=np.float64))
+
+
+def actuator_state_size(cfg) -> int:
+    """The length of an actuator's state for its configuration ``cfg``."""
+    return int(K.S_FIFO) + int(cfg[K.A_DELAY])
+
+
+def sensor_state_size(cfg) -> int:
+    """The length of the sensors' state for their configuration ``cfg``."""
+    return int(K.N_HIST) + 3 * (int(cfg[K.N_DELAY]) + 1) + int(cfg[K.N_QDELAY]) + 1
+
+
+_HELPERS = {"as_cfg": as_cfg, "actuator_state_size": actuator_state_size, "sensor_state_size": sensor_state_size}
 
 K = _Kernels()
 

@@ -28,11 +28,6 @@ import numpy as np
 from numba import njit, prange
 
 
-def as_cfg(values) -> np.ndarray:
-    """A configuration array for these kernels."""
-    return np.ascontiguousarray(np.asarray(values, dtype=np.float64))
-
-
 # =================================== the plant side ===================================
 
 # --- disturbance: d_i(t) = scale [t >= start] (bias_i + amp_i sin(omega_i t + phase_i)) ------------
@@ -519,14 +514,6 @@ RESULT_SIZE = 7
 AFFINE, INDI = 0, 1
 #: Where INDI takes its previous input from (hfv_control.core.laws.U_SOURCES).
 FLOWN, MODEL, COMMAND = 0, 1, 2
-
-
-def actuator_state_size(cfg) -> int:
-    return S_FIFO + int(cfg[A_DELAY])
-
-
-def sensor_state_size(cfg) -> int:
-    return N_HIST + 3 * (int(cfg[N_DELAY]) + 1) + int(cfg[N_QDELAY]) + 1
 
 
 @njit(cache=True, error_model="numpy")

@@ -24,9 +24,10 @@ os.environ["ROS_DOMAIN_ID"] = _USER_DOMAIN or str(1 + os.getpid() % 100)
 
 
 def pytest_sessionstart(session):
-    """The compiled kernels in numba's cache before any test (and the node processes tests
-    start) needs them: a cold cache costs about a minute, once, here."""
-    from hfv_control.tools.warm import warm
+    """The compiled kernels (the AOT build and numba's cache) before any test (and the node
+    processes tests start) needs them: a cold build costs a minute or two, once, here."""
+    from hfv_control.tools.warm import build_aot, warm
+    build_aot()
     warm()
 
 

@@ -1,9 +1,12 @@
-"""Compile the kernels once, into numba's cache: ``python -m hfv_control.tools.warm``.
+"""Compile the kernels once: ``python -m hfv_control.tools.warm``.
 
-The compiled step (:mod:`hfv_kernels.step`) is built on first use and cached on disk; a cold
-cache costs tens of seconds in the first process that needs it (the first ``hfv-sim``, each
-node of the first flight). ``make venv`` and the test session run this first, with the
-argument types the tools and nodes use, so that no later process pays it.
+Two builds of the compiled step (:mod:`hfv_kernels.step`), both kept on disk: the ahead-of-time
+module the nodes and offline flights load without numba (:mod:`hfv_kernels.aot`, about a
+minute to build), and numba's JIT cache for what the AOT build has not (the threaded
+campaign) or everything when there is no AOT build (no C compiler, ``HFV_KERNELS=jit``). A cold
+JIT cache costs tens of seconds in the first process that needs it. ``make venv`` and the test
+session run this first, with the argument types the tools and nodes use, so that no later
+process pays either.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ def warm() -> float:
     from hfv_plant.sensors import Sensors
     from hfv_plant.disturbance import disturbance_from_params
     from hfv_plant.model import outputs
+    from hfv_plant.integrate import LinearRK4
     from hfv_plant.plant import PlantStepper, build_plant
 
     t0 = time.perf_counter()
@@ -44,12 +48,33 @@ def warm() -> float:
     Actuator(0.1, 0.01, 2, 60.0).fly(np.zeros(1))
     Actuator(0.1, 0.01).apply(np.zeros(1), np.zeros(1))
     Sensors(p).measure(0, x, 0.0)
+    LinearRK4(plant.a, 1e-3, 2).step(x, np.ones((1, 3)))  # the bare RK4 map
     return time.perf_counter() - t0
 
 
+def build_aot() -> str:
+    """The AOT build (:func:`hfv_kernels.aot.build`); on failure a warning, and the JIT serves."""
+    import os
+
+    from hfv_kernels import aot
+    if os.environ.get("HFV_KERNELS", "").lower() == "jit":
+        return "not used (HFV_KERNELS=jit)"
+    try:
+        return str(aot.build())
+    except Exception as e:  # noqa: BLE001 - the JIT path works without it
+        print(f"hfv_control: warning: no AOT build of the kernels, nodes will start about a second slower"
+              f" ({e})", file=sys.stderr)
+        return "failed"
+
+
 def main(argv=None) -> int:
+    t0 = time.perf_counter()
+    built = build_aot()
+    t1 = time.perf_counter()
+    from hfv_kernels import K
     seconds = warm()
-    print(f"hfv_control: kernels compiled and cached ({seconds:.1f} s)", file=sys.stderr)
+    print(f"hfv_control: kernels built ahead of time: {built} ({t1 - t0:.1f} s); {K.source} serves the steps,"
+          f" JIT cache warm ({seconds:.1f} s)", file=sys.stderr)
     return 0
 
 
