@@ -382,6 +382,7 @@ def main(argv=None) -> int:
     hops = loop_in_process(0.05)["deliveries"]
     ref = worktree(args.ref) if args.ref else None
     rounds = {"loop": [], "ring": [], "raw": [], "rclpy": [], "ref": []}
+    ref_hops = None
     for _ in range(args.rounds):
         rounds["ring"].append(ring_in_process(hops, args.ring_s)["laps_per_s"])
         ip = loop_in_process(args.round_flight_s)
@@ -390,7 +391,9 @@ def main(argv=None) -> int:
         rounds["rclpy"].append(loop_in_process(args.round_flight_s, decode_with_rclpy=True)["steps_per_s"])
         rounds["raw"].append(ring_in_process(hops, args.ring_s, raw=True)["laps_per_s"])
         if ref is not None:
-            rounds["ref"].append(loop_at(ref, args.round_flight_s)["steps_per_s"])
+            at = loop_at(ref, args.round_flight_s)
+            rounds["ref"].append(at["steps_per_s"])
+            ref_hops = at.get("deliveries")  # a reference whose bench counts them
     if ref is not None:
         subprocess.run(["git", "worktree", "remove", "--force", str(ref)], cwd=HERE.parent.parent, capture_output=True)
     loop, ring, raw, rcl = (statistics.median(rounds[k]) for k in ("loop", "ring", "raw", "rclpy"))
@@ -408,6 +411,9 @@ def main(argv=None) -> int:
         before = statistics.median(rounds["ref"])
         print(f"  {args.ref} (reference)  {before:8.0f} steps/s  (rounds: {_fmt(rounds['ref'])});"
               f" this tree {loop / before:.2f}x")
+        if ref_hops:
+            print(f"  per delivery: this tree {1e6 / (loop * hops):.0f} us ({hops} a step), {args.ref}"
+                  f" {1e6 / (before * ref_hops):.0f} us ({ref_hops} a step)")
     print(f"  {args.flight_s:g} s flight at 1 kHz: {flight['wall_s']:.2f} s wall, start-up included (stepping"
           f" {flight['loop_s']:.2f} s = {flight['steps_per_s']:.0f} steps/s)")
     if not args.no_multiprocess:

@@ -10,6 +10,11 @@ the JIT's. The layout constants come from the build when it serves, so they matc
 """
 
 
+import numpy as np
+
+_F8 = np.dtype(np.float64)
+
+
 class _Kernels:
     """The kernels: an attribute is looked up once (the AOT build, the pure helpers below, then
     :mod:`hfv_kernels.step`) and then kept on this object, so later look-ups cost what a
@@ -52,7 +57,6 @@ class _Kernels:
 
 def as_cfg(values):
     """A configuration array for these kernels."""
-    import numpy as np
     return np.ascontiguousarray(np.asarray(values, dtype=np.float64))
 
 
@@ -72,9 +76,12 @@ K = _Kernels()
 
 
 def rows(a, shape):
-    """``a`` as a C-contiguous float64 array of ``shape`` for a kernel: ``a`` itself when it already
-    is one (the per-step case: no copy), else broadcast and copied."""
-    import numpy as np
-    if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a
+    """``a`` as a C-contiguous float64 array of ``shape`` for a kernel to read: ``a`` itself when it
+    already is one, a view of it when only a leading run axis of one is missing (one command for
+    a batch of one: the per-step cases, no copy), else broadcast and copied."""
+    if type(a) is np.ndarray and a.dtype is _F8 and a.flags.c_contiguous:
+        if a.shape == shape:
+            return a
+        if len(shape) == a.ndim + 1 and shape[0] == 1 and shape[1:] == a.shape:
+            return a.reshape(shape)
     return np.ascontiguousarray(np.broadcast_to(a, shape), dtype=float)

@@ -179,27 +179,39 @@ class Compiled:
 
 
 def checked(name: str, fn, kinds: str):
-    """``fn`` behind a check of its array arguments (dtype and dimensions) and integer arguments."""
+    """``fn`` behind a check of its array arguments (dtype and dimensions) and integer arguments.
+
+    The check runs once a step in the nodes, so it is kept to identity tests: numpy's native
+    float64 and uint64 descriptors are singletons (a byte-swapped array is refused too)."""
     import numpy as np
-    spec = []
-    for pos, k in enumerate(kinds.split()):
-        if k[0] in "au":
-            spec.append((pos, np.dtype(np.uint64 if k[0] == "u" else np.float64), int(k[1:])))
+    arrays = tuple((pos, np.dtype(np.uint64 if k[0] == "u" else np.float64), int(k[1:]))
+                   for pos, k in enumerate(kinds.split()) if k[0] in "au")
     ints = tuple(pos for pos, k in enumerate(kinds.split()) if k == "i")
     nargs = len(kinds.split())
-    ndarray = np.ndarray
+    ndarray, integer = np.ndarray, (int, np.integer)
 
-    def call(*args):
+    def refuse(args):
         if len(args) != nargs:
             raise TypeError(f"{name}() takes {nargs} arguments ({len(args)} given)")
-        for pos, dtype, ndim in spec:
+        for pos, dtype, ndim in arrays:
             a = args[pos]
-            if type(a) is not ndarray or a.dtype != dtype or a.ndim != ndim:
+            if type(a) is not ndarray or a.dtype is not dtype or a.ndim != ndim:
                 raise TypeError(f"{name}(): argument {pos} must be a {ndim}-d {dtype} array, got "
                                 f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}")
         for pos in ints:
-            if not isinstance(args[pos], (int, np.integer)):
+            if not isinstance(args[pos], integer):
                 raise TypeError(f"{name}(): argument {pos} must be an integer, got {type(args[pos]).__name__}")
+
+    def call(*args):
+        if len(args) != nargs:
+            refuse(args)
+        for pos, dtype, ndim in arrays:
+            a = args[pos]
+            if type(a) is not ndarray or a.dtype is not dtype or a.ndim != ndim:
+                refuse(args)
+        for pos in ints:
+            if not isinstance(args[pos], integer):
+                refuse(args)
         return fn(*args)
     call.__name__ = name
     call.__doc__ = f"{name} (AOT build, arguments checked): see hfv_kernels.step.{name}"

@@ -193,6 +193,12 @@ def decode_vector3_stamped(b: bytes) -> tuple[int, tuple[float, float, float]]:
     return ns, struct.unpack_from("<3d", b, 4 + _align(r, 8))
 
 
+#: JointState layouts seen, by the offset of their names: (the names and the position count as
+#: serialized, the offset of the positions, their struct format). A loop topic has one layout, so
+#: its messages skip parsing the names (7 strings for hfv/outputs) after the first.
+_JOINT_LAYOUTS: dict[int, list[tuple[bytes, int, str]]] = {}
+
+
 def decode_joint_state(b: bytes) -> tuple[int, tuple[float, ...]]:
     """sensor_msgs/JointState bytes -> ``(stamp ns, position)``."""
     if decode.using is not None or b[:2] != _CDR_LE:
@@ -200,6 +206,12 @@ def decode_joint_state(b: bytes) -> tuple[int, tuple[float, ...]]:
         return stamp_ns(m.header.stamp), tuple(float(v) for v in m.position)
     ns, r = _cdr_header(b)
     r = _align(r, 4)
+    known = _JOINT_LAYOUTS.get(r, ())
+    if type(b) is bytes:
+        for names, at, fmt in known:
+            if b.startswith(names, 4 + r):
+                return ns, struct.unpack_from(fmt, b, at)
+    start = r
     (names,) = struct.unpack_from("<I", b, 4 + r)
     r += 4
     for _ in range(names):
@@ -208,7 +220,10 @@ def decode_joint_state(b: bytes) -> tuple[int, tuple[float, ...]]:
         r += 4 + slen
     r = _align(r, 4)
     (npos,) = struct.unpack_from("<I", b, 4 + r)
-    r = _align(r + 4, 8) if npos else r + 4
+    counted = r + 4
+    r = _align(counted, 8) if npos else counted
+    if len(known) < 8:  # alignment padding is not specified: bound what odd writers could add
+        _JOINT_LAYOUTS.setdefault(start, []).append((bytes(b[4 + start:4 + counted]), 4 + r, f"<{npos}d"))
     return ns, struct.unpack_from(f"<{npos}d", b, 4 + r)
 
 

@@ -99,10 +99,17 @@ def test_contract_decoders_match_rclpy_deserialisation():
             j.header.stamp.sec, j.header.stamp.nanosec, j.header.frame_id = 1, 5, frame
             raw = serialize_message(j)
             assert T.decode_joint_state(raw) == (1_000_000_005, tuple(pos))
+            assert T.decode_joint_state(raw) == (1_000_000_005, tuple(pos))  # the layout seen before
             big = big_endian(T.JOINT_STATE, (1, 5), frame, name=names, position=np.array(pos, float),
                              velocity=np.full(len(pos), 9.0), effort=np.zeros(0))
             assert T.decode_joint_state(big) == (1_000_000_005, tuple(pos))
             assert T.header_stamp_ns(big) == T.header_stamp_ns(raw) == 1_000_000_005
+        # same offsets, other names or another count: never read with a layout seen before
+        for names, pos in ((["x", "bcd", "efghij"], [4.0, 5.0, 6.0]), (["a", "bcd", "efghij", "k"], [1.0] * 4),
+                           (["a", "bcd", "efghij"], [7.0, 8.0])):
+            j = JointState(name=names, position=pos)
+            j.header.stamp.sec, j.header.frame_id = 2, frame
+            assert T.decode_joint_state(serialize_message(j)) == (2_000_000_000, tuple(pos))
 
 
 @pytest.mark.parametrize("law", ["hybrid", "indi_observer"])
