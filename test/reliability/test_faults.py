@@ -191,8 +191,13 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
         applied_s = float(node_log[1].split("the plant flies this controller's commands again (since ")[1]
                           .split(" s")[0])
         assert joined_s <= applied_s < p["duration_s"] - 5.0, applied_s
-        k_applied = int(round(applied_s * rate)) + int(rate)  # the first samples to a new reader can be ragged
-        assert not missing[k_applied:].any(), "every command from shortly after the plant took it back to the end"
+        # each reader matches the restarted node's publisher on its own: the runner's collector can
+        # match after the plant does, so its record resumes at its own first command after the
+        # rejoin, and the first samples to a new reader can be ragged
+        k_applied = int(round(applied_s * rate))
+        k_first = k_applied + int(np.argmax(~missing[k_applied:]))
+        assert not missing[k_first:].all(), "the collector has the restarted controller's commands again"
+        assert not missing[k_first + int(rate):].any(), "every command from shortly after that to the end"
         # before the kill the first controller held 3.27 deg, and the frozen elevator kept it there
         assert abs(np.degrees(run.x[k_kill, 2]) - p["theta_c_deg"]) < 0.1
     elif name == "disturbance_injector":
@@ -200,7 +205,8 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
         assert "no hfv/disturbance for" in plant_log and "hfv/disturbance is published again" in plant_log
         k_again = int(plant_log.split("hfv/disturbance is published again at step ")[1].split(":")[0])
         assert k_join <= k_again < n - 5 * rate, k_again
-        k_back = k_again + int(rate)  # realtime: the first samples to a new reader can be ragged
+        # the collector matches the restarted injector on its own (see the controller's case above)
+        k_back = k_again + int(np.argmax(~missing[k_again:])) + int(rate)
         # the last step's disturbance may come after the realtime run is complete (the runner waits
         # for the states and the commands, not for it): seen once in CI, NaN there, honestly missing
         assert missing[k_kill + 20:k_join - 20].all() and not missing[k_back:n - 1].any()
