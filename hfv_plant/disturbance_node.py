@@ -23,7 +23,6 @@ class DisturbanceInjector(ParamNode):
         self.pub = M.LoopPublisher(self, T.DISTURBANCE, gate=self.p["mode"] == "lockstep")
         self.sub = M.subscription(self, T.STATE, self.on_state, T.LOOP_SUB, raw=True)
         self.profile = disturbance_from_params(self.p)
-        self.msg = M.msg_type(T.DISTURBANCE)()
         self.joined = False
         self.warmed = warm_in_background(self, lambda: self.profile(0.0))  # the compiled d(t), before the first step
         self.ready = ReadyAnnouncer(self, lambda: self.sub.get_publisher_count() >= 1
@@ -40,7 +39,7 @@ class DisturbanceInjector(ParamNode):
         if not self.joined and ns > 0:  # started or restarted mid-flight: d(t) needs no history
             self.get_logger().warning(f"joining a run in progress at t = {ns * 1e-9:.6f} s")
         self.joined = True
-        self.pub.publish(M.fill_vector3(self.msg, ns, self.profile(ns * 1e-9)))
+        self.pub.send(ns, self.profile(ns * 1e-9))
 
 
 def main(args=None) -> int:

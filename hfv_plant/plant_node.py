@@ -231,9 +231,6 @@ class PlantNode(ParamNode):
         self.exit_code = 0
         self.running = False
         self.reference: np.ndarray | None = None  # the command the controller tracks (hfv/command)
-        self._msg_state = M.msg_type(T.STATE)()
-        self._msg_true = M.msg_type(T.STATE_TRUE)()
-        self._msg_out = M.joint_state(T.OUTPUTS)
         self._msg_clock = M.msg_type(T.CLOCK)()
         self.rebuild()
         self.inputs = RealtimeInputs(self) if self.p["mode"] == "realtime" else LockstepInputs(self)
@@ -425,11 +422,10 @@ class PlantNode(ParamNode):
         y = outputs(self.x, u, d, self.model.a, self.model.b, self.model.vehicle)[0]
         measured, y[4] = self.sensors.measure(self.k, self.x, y[4])  # qdot: as its sensor gives it
         src = self.u_applied_src_ns if self.k > 0 else -1
-        self.pub_out.publish(M.fill_joint_state(self._msg_out, ns, (*y.tolist(), float(u[0]),
-                                                                    src * 1e-9 if src >= 0 else -1.0)))
+        self.pub_out.send(ns, (*y.tolist(), float(u[0]), src * 1e-9 if src >= 0 else -1.0))
         if self.sensors.on:
-            self.pub_true.publish(M.fill_vector3(self._msg_true, ns, self.x[0]))
-        self.pub_state.publish(M.fill_vector3(self._msg_state, ns, measured[0]))
+            self.pub_true.send(ns, self.x[0].tolist())
+        self.pub_state.send(ns, measured[0].tolist())
 
     def realtime_tick(self) -> None:
         if not self.running:

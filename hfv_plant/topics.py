@@ -24,6 +24,11 @@ much as everything else a delivery costs, and a node needs only the stamp and a 
 every RMW here sends) directly and hand anything else to the rosbags typestore;
 ``bench/ros_loop.py`` measures this path against rclpy's (``decode.using``) in one run,
 and the tests use rclpy's serializer as the oracle.
+
+Encoding. The loop's publishers hand rclpy serialized bytes (its raw path), written by
+:class:`Writer` for a topic's fixed layout: one ``struct`` call a message instead of rclpy
+converting a message object and serializing it (26 against 44 us for a JointState here). The
+bytes are the ones rclpy's serializer writes for the same message (tested).
 """
 from __future__ import annotations
 
@@ -225,6 +230,43 @@ def decode_joint_state(b: bytes) -> tuple[int, tuple[float, ...]]:
     if len(known) < 8:  # alignment padding is not specified: bound what odd writers could add
         _JOINT_LAYOUTS.setdefault(start, []).append((bytes(b[4 + start:4 + counted]), 4 + r, f"<{npos}d"))
     return ns, struct.unpack_from(f"<{npos}d", b, 4 + r)
+
+
+# --- encoding -----------------------------------------------------------------------------------
+
+class Writer:
+    """Little-endian CDR bytes of one topic's messages, whose layout is fixed (``frame_id`` empty;
+    a JointState's names from its :class:`Layout`, no velocity or effort): :meth:`encode` fills
+    in the stamp and the values."""
+
+    def __init__(self, topic: Topic):
+        data = bytearray(b"\x01\x00\x00\x00\x00")  # (stamp: 8 bytes, written per message) frame_id ''
+
+        def align(n: int) -> None:
+            data.extend(b"\x00" * (-(len(data) + 8) % n))  # offsets count from the stamp
+
+        if topic.type_name == VECTOR3_STAMPED:
+            self.count = 3
+        elif topic.type_name == JOINT_STATE and topic.layout is not None and len(topic.layout):
+            self.count = len(topic.layout)
+            align(4)
+            data.extend(struct.pack("<I", self.count))
+            for label in topic.layout.labels:
+                align(4)
+                raw = label.encode() + b"\x00"
+                data.extend(struct.pack("<I", len(raw)) + raw)
+            align(4)
+            data.extend(struct.pack("<I", self.count))
+        else:
+            raise ValueError(f"no writer for {topic.name} ({topic.type_name})")
+        align(8)
+        tail = struct.pack("<II", 0, 0) if topic.type_name == JOINT_STATE else b""  # velocity, effort
+        self._struct = struct.Struct(f"<4siI{len(data)}s{self.count}d{len(tail)}s")
+        self._mid, self._tail = bytes(data), tail
+
+    def encode(self, ns: int, values) -> bytes:
+        sec, nsec = divmod(ns, 1_000_000_000)
+        return self._struct.pack(_CDR_LE + b"\x00\x00", sec, nsec, self._mid, *values, self._tail)
 
 
 def header_stamp_ns(b: bytes | memoryview) -> int:

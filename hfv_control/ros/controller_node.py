@@ -185,8 +185,6 @@ class ControllerNode(ParamNode):
         self.u_good = np.zeros(1)
         self.dhat_latest = np.zeros((1, 3))
         self.zero = np.zeros((1, 3))
-        self.msg_cmd = M.joint_state(T.ELEVATOR)
-        self.msg_adapt = M.joint_state(T.ADAPTATION)
         self.msg_command = M.msg_type(T.COMMAND)()
         self.warmed = warm_in_background(self, self.warm)
         self.ready = ReadyAnnouncer(self, self.endpoints_matched, warmed=self.warmed)
@@ -365,9 +363,8 @@ class ControllerNode(ParamNode):
         if self.r_published is None or not np.array_equal(self.r, self.r_published):
             self.r_published = self.r.copy()
             self.pub_command.publish(M.fill_vector3(self.msg_command, ns, self.r))
-        self.pub_cmd.publish(M.fill_joint_state(self.msg_cmd, ns, (float(self.u_good[0]),)))
-        self.pub_adapt.publish(M.fill_joint_state(self.msg_adapt, ns, (*th1[0].tolist(), float(th2[0]),
-                                                                       *xm[0].tolist())))
+        self.pub_cmd.send(ns, (float(self.u_good[0]),))
+        self.pub_adapt.send(ns, (*th1[0].tolist(), float(th2[0]), *xm[0].tolist()))
 
 
 def main(args=None) -> int:

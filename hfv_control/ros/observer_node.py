@@ -139,7 +139,6 @@ class ObserverNode(ParamNode):
         self.x_cur = np.zeros((1, 3))
         self.dhat = np.zeros((1, 3))
         self.u_latest = 0.0
-        self.msg = M.msg_type(T.ESTIMATE)()
         self.warmed = warmed = warm_in_background(self, self.warm)
         self.ready = ReadyAnnouncer(self, lambda: self.sub_state.get_publisher_count() >= 1
                                     and self.sub_cmd.get_publisher_count() >= 1
@@ -230,7 +229,7 @@ class ObserverNode(ParamNode):
         else:
             self.diag.count("rejected_states", f"rejected non-finite state stamped {ns * 1e-9:.6f} s:"
                             " holding the last good estimate")
-        self.pub.publish(M.fill_vector3(self.msg, ns, self.dhat[0]))
+        self.pub.send(ns, self.dhat[0].tolist())
 
 
 def main(args=None) -> int:

@@ -12,7 +12,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from hfv_plant.topics import Layout, Qos, Topic
+from hfv_plant.topics import Qos, Topic, Writer
 
 TYPES = {cls.__module__.split(".")[0] + "/msg/" + cls.__name__: cls
          for cls in (Vector3Stamped, JointState, String, Clock, DiagnosticArray, ParameterEvent)}
@@ -44,20 +44,9 @@ def set_stamp(stamp, ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
 
 
-def joint_state(layout: Layout) -> JointState:
-    """A preallocated labelled message of ``layout``."""
-    return JointState(name=list(layout.labels), position=[0.0] * len(layout))
-
-
 def fill_vector3(msg: Vector3Stamped, ns: int, v: Sequence[float]) -> Vector3Stamped:
     set_stamp(msg.header.stamp, ns)
     msg.vector.x, msg.vector.y, msg.vector.z = (float(a) for a in v)
-    return msg
-
-
-def fill_joint_state(msg: JointState, ns: int, values: Sequence[float]) -> JointState:
-    set_stamp(msg.header.stamp, ns)
-    msg.position = [float(v) for v in values]
     return msg
 
 
@@ -85,6 +74,7 @@ class LoopPublisher:
         self._copy = copy.deepcopy
         self.node = node
         self.pub = publisher(node, topic)
+        self.writer = Writer(topic)  # the loop's messages go out serialized (rclpy's raw path)
         self.topic_name = self.pub.topic_name
         self.open = not gate
         self.held: list = []
@@ -101,6 +91,11 @@ class LoopPublisher:
 
     def matched_all(self) -> bool:
         return self.pub.get_subscription_count() >= self.node.count_subscribers(self.topic_name)
+
+    def send(self, ns: int, values) -> None:
+        """Publish this step's message: stamp ``ns``, ``values`` (a vector's x, y, z or a
+        layout's positions)."""
+        self.publish(self.writer.encode(ns, values))
 
     def publish(self, msg) -> None:
         if self.open:

@@ -112,6 +112,43 @@ def test_contract_decoders_match_rclpy_deserialisation():
             assert T.decode_joint_state(serialize_message(j)) == (2_000_000_000, tuple(pos))
 
 
+def test_contract_writers_give_what_rclpy_and_rosbags_read():
+    """The loop's messages go out as bytes from the contract's writer: rclpy's deserializer (the
+    oracle), the rosbags typestore (the bag tools) and the contract's reader all read back the
+    stamp, an empty frame_id, the layout's names and the values, bit for bit. (rclpy's own
+    serializer leaves its alignment padding uninitialised, so its bytes are not compared.)"""
+    from rclpy.serialization import deserialize_message
+    from rosbags.typesys import Stores, get_typestore
+
+    from hfv_plant import topics as T
+    from hfv_plant.ros.messages import TYPES
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    rng = np.random.default_rng(11)
+    for topic in (*T.LOOP, T.STATE_TRUE):
+        w = T.Writer(topic)
+        for ns in (0, 1_000_000, 12_345_678_901):
+            values = rng.normal(size=w.count).tolist()
+            values[0] = -0.0 if ns == 0 else values[0]
+            raw = w.encode(ns, values)
+            m = deserialize_message(raw, TYPES[topic.type_name])
+            b = ts.deserialize_cdr(raw, topic.type_name)
+            for msg in (m, b):
+                assert T.stamp_ns(msg.header.stamp) == ns and msg.header.frame_id == ""
+            if topic.type_name == T.VECTOR3_STAMPED:
+                got = [(msg.vector.x, msg.vector.y, msg.vector.z) for msg in (m, b)]
+                assert T.decode_vector3_stamped(raw) == (ns, tuple(values))
+            else:
+                assert list(m.name) == list(b.name) == list(topic.layout.labels)
+                assert len(m.velocity) == len(m.effort) == len(b.velocity) == len(b.effort) == 0
+                got = [tuple(m.position), tuple(b.position)]
+                assert T.decode_joint_state(raw) == (ns, tuple(values))
+            for g in got:
+                assert np.array_equal(np.array(g).view(np.uint64), np.array(values).view(np.uint64)), topic.name
+    with pytest.raises(ValueError, match="no writer for hfv/done"):
+        T.Writer(T.DONE)
+
+
 @pytest.mark.parametrize("law", ["hybrid", "indi_observer"])
 def test_elevator_limits_fly_the_same_through_the_nodes_as_offline(ros_domain, law):
     """Deflection and rate limits in the plant node equal the offline actuator, bit for bit; the
