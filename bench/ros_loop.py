@@ -411,6 +411,8 @@ def main(argv=None) -> int:
         before = statistics.median(rounds["ref"])
         print(f"  {args.ref} (reference)  {before:8.0f} steps/s  (rounds: {_fmt(rounds['ref'])});"
               f" this tree {loop / before:.2f}x")
+        print(f"goal: the lockstep loop in one process faster than before ({args.ref}): {loop / before:.2f}x"
+              f" ({'met' if loop > before else 'not met'}; the ratio to the bare ring above)")
         if ref_hops:
             print(f"  per delivery: this tree {1e6 / (loop * hops):.0f} us ({hops} a step), {args.ref}"
                   f" {1e6 / (before * ref_hops):.0f} us ({ref_hops} a step)")
