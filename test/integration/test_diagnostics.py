@@ -5,7 +5,6 @@ the rest of the loop step by step, so each message is the one the test chose.
 """
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np

@@ -6,7 +6,6 @@ so "from the next step" is deterministic: sent after ``u_k``, in force at k + 1.
 """
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np

@@ -1,5 +1,4 @@
 """Inversion laws (docs/design.md section 2) and the discrete scheme (section 3)."""
-import math
 
 import numpy as np
 import pytest
@@ -11,7 +10,7 @@ from hfv_control.core.specs import SCHEMA
 from hfv_control.sim.offline import simulate
 from hfv_plant.plant import build_plant, step_count
 from hfv_plant.model import aero_from_params, state_matrices, vehicle_from_params
-from spec_reference import cascade_u, literal_u, reference_run, spec_ab
+from spec_reference import cascade_u, literal_u, reference_run
 
 
 def nominal_model(**over):
