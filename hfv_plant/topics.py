@@ -27,8 +27,8 @@ and the tests use rclpy's serializer as the oracle.
 
 Encoding. The loop's publishers hand rclpy serialized bytes (its raw path), written by
 :class:`Writer` for a topic's fixed layout: one ``struct`` call a message instead of rclpy
-converting a message object and serializing it (26 against 44 us for a JointState here). The
-bytes are the ones rclpy's serializer writes for the same message (tested).
+converting a message object and serializing it (26 against 44 us for a JointState here).
+rclpy's deserializer and the rosbags typestore read them back to the same message (tested).
 """
 from __future__ import annotations
 

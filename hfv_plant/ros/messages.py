@@ -1,5 +1,5 @@
 """The topic contract (:mod:`hfv_plant.topics`) bound to rclpy: message classes, QoS profiles,
-and the preallocated messages publishers fill."""
+and the loop's publishers (serialized bytes from the contract's writers)."""
 from __future__ import annotations
 
 from typing import Sequence
@@ -101,7 +101,7 @@ class LoopPublisher:
         if self.open:
             self.pub.publish(msg)
             return
-        self.held.append(self._copy(msg))  # publishers fill one preallocated message
+        self.held.append(self._copy(msg))  # a message object may be refilled by its publisher
         if self.timer is None:
             import time
             self.deadline = time.monotonic() + self.timeout_s
