@@ -43,7 +43,7 @@ import shlex
 import sys
 import time
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 from tqdm import tqdm
@@ -268,10 +268,13 @@ class Campaign:
         """``[start, stop)`` of each chunk: fixed by ``runs`` and ``chunk_size`` only."""
         return [(a, min(a + self.chunk_size, self.runs)) for a in range(0, self.runs, self.chunk_size)]
 
-    def tasks(self) -> list["ChunkTask"]:
-        over = [self.overrides(i) for i in range(self.runs)]
-        return [ChunkTask(law, self.base_params(law), start, over[start:stop])
-                for law in self.laws for start, stop in self.chunks()]
+    def tasks(self) -> Iterator["ChunkTask"]:
+        """Every law's chunks, each drawn when it is asked for: flown one after the other, a
+        campaign holds one chunk's per-run parameters at a time, whatever its number of runs."""
+        for law in self.laws:
+            base = self.base_params(law)
+            for start, stop in self.chunks():
+                yield ChunkTask(law, base, start, [self.overrides(i) for i in range(start, stop)])
 
     def rerun_command(self, law: str, i: int) -> list[str]:
         """The ``hfv-sim`` command that flies run ``i`` of ``law`` alone."""
@@ -334,7 +337,7 @@ def progress_bar(total: float, *, mode: str = "auto", stream=None, after_s: floa
 
 # -- execution ---------------------------------------------------------------
 
-def _run_local(tasks: Sequence[ChunkTask], workers: int, progress: tqdm) -> list[dict]:
+def _run_local(tasks: Iterable[ChunkTask], workers: int, progress: tqdm) -> list[dict]:
     """One chunk after the other in this process, each spread over ``workers`` numba threads."""
     import numba
     threads = numba.get_num_threads()
@@ -357,7 +360,8 @@ def local_cluster(workers: int):
                         host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
 
 
-def _run_dask(tasks: Sequence[ChunkTask], workers: int, scheduler: str | None, progress: tqdm) -> list[dict]:
+def _run_dask(tasks: Iterable[ChunkTask], workers: int, scheduler: str | None, progress: tqdm) -> list[dict]:
+    tasks = list(tasks)  # every chunk is submitted at once
     try:
         from distributed import Client, as_completed
     except ImportError as e:  # pragma: no cover - depends on the install
@@ -398,7 +402,7 @@ def run_campaign(c: Campaign, *, workers: int = 1, backend: str = "local", sched
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ParameterError(f"--workers {workers!r}: allowed an integer >= 1")
     tasks = c.tasks()
-    bar = progress_bar(sum(len(t.overrides) for t in tasks), mode=progress)
+    bar = progress_bar(c.runs * len(c.laws), mode=progress)
     t0 = time.perf_counter()
     try:
         if backend == "dask":
