@@ -11,12 +11,14 @@ campaign, ``fly_parallel``: numba's AOT has no threads) or when there is no up-t
 - **Same numbers.** The code is generated from the same numba IR for this machine's CPU, without
   fast-math, so every operation is the same IEEE operation and the libm calls are the same;
   ``test/unit/test_aot.py`` checks every export against its JIT twin bit for bit.
-- **Up to date or unused.** The module's name carries a hash of ``step.py``, this file and the
-  numba version, so a change to the maths can never meet an old build: it is simply not found.
+- **Up to date or unused.** The module's name carries a hash of ``step.py``, this file, the
+  versions of numba, llvmlite and numpy, the Python ABI and this machine's CPU (model and
+  flags), so a change to the maths, the toolchain or the machine never meets an old build: it
+  is simply not found.
 - **Checked arguments.** AOT functions convert their arguments without checking them (a float32
-  array would be read as float64), so each export is wrapped in a check of its arrays' dtype and
-  dimensions that raises ``TypeError`` naming the kernel and the argument. Layouts are declared
-  ``A`` (any strides), so a view is read correctly.
+  array crashes the process), so each export is wrapped in a check of its arrays' dtype and
+  dimensions, and that the arrays it writes are writeable, which raises ``TypeError`` naming the
+  kernel and the argument. Layouts are declared ``A`` (any strides), so a view is read correctly.
 - **Where.** Next to this file when that is writable (a source tree, a venv), else in
   ``$XDG_CACHE_HOME/hfv_kernels`` (``~/.cache/hfv_kernels``). ``python -m hfv_control.tools.warm``
   builds it (``make venv`` and the test session run it); without a C compiler and the Python
@@ -40,38 +42,58 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "step.py"
 
-#: Argument kinds: ``f`` float64, ``i`` int64, ``b`` bool, ``aN`` a float64 array of N dimensions,
-#: ``u1`` a 1-d uint64 array. Every export returns nothing (its results go into its arrays).
+#: Argument kinds: ``f`` float64, ``i`` int64, ``b`` bool, ``aN`` a float64 array of N dimensions
+#: that the kernel reads, ``wN`` one it writes (states, outputs), ``u1`` a 1-d uint64 array.
+#: Every export returns nothing (its results go into its ``w`` arrays).
 EXPORTS: dict[str, str] = {
-    "disturbance": "a1 f a1",
-    "linear_map_batch": "a3 a3 a2 a2 a2",
-    "plant_step_batch": "a3 a3 a2 a2 a1 a2 a2",
-    "outputs_batch": "a3 a2 f f a2 a1 a2 a2",
-    "actuator_batch": "a1 a1 a1 a1",
-    "actuator_step_batch": "a1 a2 a1 a1",
-    "sense_batch": "a1 a2 u1 i a2 a1 a2 a1",
-    "track_series": "a1 a1 f f f a1",
-    "observer_estimate_batch": "a1 a2 a2 a2 a2",
-    "observer_update_batch": "a1 a2 a2 a2 a1",
-    "dhat_rate_batch": "f f a2 a2 a2",
-    "affine_batch": "a2 a2 a2 a2 a2 a1",
-    "mrac_control_batch": "a2 a1 a2 a1 a1",
-    "mrac_update_batch": "a1 a2 a1 a2 a2 a1 a1 a2",
-    "indi_step_batch": "a2 f f a2 a2 a2 a2 a2 a1 a1 b a1",
+    "disturbance": "a1 f w1",
+    "linear_map_batch": "a3 a3 a2 a2 w2",
+    "plant_step_batch": "a3 a3 a2 a2 a1 a2 w2",
+    "outputs_batch": "a3 a2 f f a2 a1 a2 w2",
+    "actuator_batch": "a1 a1 a1 w1",
+    "actuator_step_batch": "a1 w2 a1 w1",
+    "sense_batch": "a1 w2 u1 i a2 a1 w2 w1",
+    "track_series": "a1 a1 f f f w1",
+    "observer_estimate_batch": "a1 a2 w2 a2 w2",
+    "observer_update_batch": "a1 w2 a2 a2 a1",
+    "dhat_rate_batch": "f f w2 w2 a2",
+    "affine_batch": "a2 a2 a2 a2 a2 w1",
+    "mrac_control_batch": "a2 a1 a2 a1 w1",
+    "mrac_update_batch": "a1 w2 w1 w2 a2 a1 a1 a2",
+    "indi_step_batch": "a2 f f w2 a2 a2 a2 a2 a1 a1 b w1",
     "fly_serial": "i i a1 a1 a3 a3 a3 a2 a2 a2 a2 u1 i a2 f f b a1 b a1 f f a1 i f f "
-                  "b a3 a3 a2 a3 a3 a3 a2 a3 a2 a2",
+                  "b w3 w3 w2 w3 w3 w3 w2 w3 w2 w2",
 }
 
 
 def fingerprint(numba_version: str) -> str:
-    """What a build is valid for: the kernels' source, these export declarations, numba's version
-    and the Python ABI (12 hex digits). Computed without importing numba."""
+    """What a build is valid for: the kernels' source, these export declarations, the versions of
+    numba, llvmlite and numpy, the Python ABI and the CPU it was built for (12 hex digits).
+    Computed without importing numba."""
+    from importlib import metadata
     h = hashlib.sha256()
     for path in (SOURCE, Path(__file__).resolve()):
         h.update(path.read_bytes())
     h.update(numba_version.encode())
+    for dist in ("llvmlite", "numpy"):
+        try:
+            h.update(metadata.version(dist).encode())
+        except metadata.PackageNotFoundError:
+            pass
     h.update(sysconfig.get_config_var("EXT_SUFFIX").encode())
+    h.update(_cpu().encode())
     return h.hexdigest()[:12]
+
+
+def _cpu() -> str:
+    """The CPU a ``target_cpu='host'`` build is for: its model and feature flags."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        import platform
+        return platform.machine() + platform.processor()
+    keep = [ln for ln in lines if ln.split(":")[0].strip() in ("model name", "flags", "Features", "CPU part")]
+    return "\n".join(dict.fromkeys(keep))  # one of each: every core says the same
 
 
 def installed_numba() -> str | None:
@@ -102,7 +124,7 @@ def _numba_type(kind: str):
         return types.boolean
     if kind == "u1":
         return types.Array(types.uint64, 1, "A")
-    if kind[0] == "a":
+    if kind[0] in "aw":
         return types.Array(types.float64, int(kind[1:]), "A")
     raise ValueError(f"unknown argument kind {kind!r}")
 
@@ -144,11 +166,10 @@ def build(verbose: bool = False, into: Path | None = None) -> Path:
             cc.compile()
             constants = {k: v for k, v in vars(step).items()
                          if k.isupper() and type(v) in (int, float)}
-            (d / f"{name}.json").write_text(json.dumps({"fingerprint": fp, "numba": numba.__version__,
+            ext = sysconfig.get_config_var("EXT_SUFFIX")
+            (d / f"{name}.json").write_text(json.dumps({"fingerprint": fp, "numba": numba.__version__, "ext": ext,
                                                         "constants": constants, "exports": EXPORTS}))
-            for old in d.glob("_aot_*"):  # builds of other sources
-                if not old.name.startswith(name):
-                    old.unlink(missing_ok=True)
+            _retire(d, name, numba.__version__, ext)
             found = _find(d, name)
             if found is None:
                 raise RuntimeError(f"numba.pycc wrote no {name} module into {d}")
@@ -156,6 +177,22 @@ def build(verbose: bool = False, into: Path | None = None) -> Path:
         except Exception as e:  # noqa: BLE001 - try the next directory, then report the last failure
             last = e
     raise RuntimeError(f"building the AOT kernels failed: {type(last).__name__}: {last}") from last
+
+
+def _retire(d: Path, name: str, version: str, ext: str) -> None:
+    """Remove the builds in ``d`` that ``name`` replaces: of another source, with the same numba and
+    Python (another interpreter's or numba's builds sharing the directory stay)."""
+    for meta in d.glob("_aot_*.json"):
+        other = meta.name[:-len(".json")]
+        if other == name:
+            continue
+        try:
+            m = json.loads(meta.read_text())
+        except (OSError, ValueError):
+            continue
+        if m.get("numba") == version and m.get("ext") == ext:
+            (d / f"{other}{ext}").unlink(missing_ok=True)
+            meta.unlink(missing_ok=True)
 
 
 def _find(d: Path, name: str) -> Path | None:
@@ -179,13 +216,15 @@ class Compiled:
 
 
 def checked(name: str, fn, kinds: str):
-    """``fn`` behind a check of its array arguments (dtype and dimensions) and integer arguments.
+    """``fn`` behind a check of its array arguments (dtype, dimensions, writeable where written)
+    and integer arguments.
 
     The check runs once a step in the nodes, so it is kept to identity tests: numpy's native
     float64 and uint64 descriptors are singletons (a byte-swapped array is refused too)."""
     import numpy as np
     arrays = tuple((pos, np.dtype(np.uint64 if k[0] == "u" else np.float64), int(k[1:]))
-                   for pos, k in enumerate(kinds.split()) if k[0] in "au")
+                   for pos, k in enumerate(kinds.split()) if k[0] in "auw")
+    written = tuple(pos for pos, k in enumerate(kinds.split()) if k[0] == "w")
     ints = tuple(pos for pos, k in enumerate(kinds.split()) if k == "i")
     nargs = len(kinds.split())
     ndarray, integer = np.ndarray, (int, np.integer)
@@ -198,6 +237,9 @@ def checked(name: str, fn, kinds: str):
             if type(a) is not ndarray or a.dtype is not dtype or a.ndim != ndim:
                 raise TypeError(f"{name}(): argument {pos} must be a {ndim}-d {dtype} array, got "
                                 f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}")
+        for pos in written:
+            if not args[pos].flags.writeable:
+                raise TypeError(f"{name}(): argument {pos} is written to and must be a writeable array")
         for pos in ints:
             if not isinstance(args[pos], integer):
                 raise TypeError(f"{name}(): argument {pos} must be an integer, got {type(args[pos]).__name__}")
@@ -209,6 +251,9 @@ def checked(name: str, fn, kinds: str):
             a = args[pos]
             if type(a) is not ndarray or a.dtype is not dtype or a.ndim != ndim:
                 refuse(args)
+        for pos in written:
+            if not args[pos].flags.writeable:
+                refuse(args)
         for pos in ints:
             if not isinstance(args[pos], integer):
                 refuse(args)
@@ -218,9 +263,15 @@ def checked(name: str, fn, kinds: str):
     return call
 
 
+def jit_asked_for() -> bool:
+    """``HFV_KERNELS=jit`` or numba's ``NUMBA_DISABLE_JIT=1``: no AOT build is used."""
+    return (os.environ.get("HFV_KERNELS", "").lower() == "jit"
+            or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"))
+
+
 def load() -> Compiled | None:
     """The up-to-date build, or None (none built, a stale one, or the JIT asked for)."""
-    if os.environ.get("HFV_KERNELS", "").lower() == "jit" or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+    if jit_asked_for():
         return None
     version = installed_numba()
     if version is None:

@@ -227,7 +227,7 @@ def decode_joint_state(b: bytes) -> tuple[int, tuple[float, ...]]:
     (npos,) = struct.unpack_from("<I", b, 4 + r)
     counted = r + 4
     r = _align(counted, 8) if npos else counted
-    if len(known) < 8:  # alignment padding is not specified: bound what odd writers could add
+    if type(b) is bytes and len(known) < 8:  # padding is not specified: bound what odd writers add
         _JOINT_LAYOUTS.setdefault(start, []).append((bytes(b[4 + start:4 + counted]), 4 + r, f"<{npos}d"))
     return ns, struct.unpack_from(f"<{npos}d", b, 4 + r)
 

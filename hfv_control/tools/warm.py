@@ -54,11 +54,9 @@ def warm() -> float:
 
 def build_aot() -> str:
     """The AOT build (:func:`hfv_kernels.aot.build`); on failure a warning, and the JIT serves."""
-    import os
-
     from hfv_kernels import aot
-    if os.environ.get("HFV_KERNELS", "").lower() == "jit":
-        return "not used (HFV_KERNELS=jit)"
+    if aot.jit_asked_for():
+        return "not used (HFV_KERNELS=jit or NUMBA_DISABLE_JIT=1)"
     try:
         return str(aot.build())
     except Exception as e:  # noqa: BLE001 - the JIT path works without it

@@ -197,6 +197,7 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
         k_applied = int(round(applied_s * rate))
         k_first = k_applied + int(np.argmax(~missing[k_applied:]))
         assert not missing[k_first:].all(), "the collector has the restarted controller's commands again"
+        assert k_first + int(rate) < n - 3 * rate, "... early enough to hold the last seconds of the flight"
         assert not missing[k_first + int(rate):].any(), "every command from shortly after that to the end"
         # before the kill the first controller held 3.27 deg, and the frozen elevator kept it there
         assert abs(np.degrees(run.x[k_kill, 2]) - p["theta_c_deg"]) < 0.1
@@ -207,6 +208,7 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
         assert k_join <= k_again < n - 5 * rate, k_again
         # the collector matches the restarted injector on its own (see the controller's case above)
         k_back = k_again + int(np.argmax(~missing[k_again:])) + int(rate)
+        assert k_back < n - 3 * rate, "the collector has the restarted injector's disturbances again, in time"
         # the last step's disturbance may come after the realtime run is complete (the runner waits
         # for the states and the commands, not for it): seen once in CI, NaN there, honestly missing
         assert missing[k_kill + 20:k_join - 20].all() and not missing[k_back:n - 1].any()

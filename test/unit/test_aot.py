@@ -14,8 +14,7 @@ import pytest
 
 from hfv_kernels import K, aot, step
 
-pytestmark = pytest.mark.skipif(K.compiled is None and aot.os.environ.get("HFV_KERNELS", "") == "jit",
-                                reason="HFV_KERNELS=jit: no AOT build in use")
+pytestmark = pytest.mark.skipif(aot.jit_asked_for(), reason="HFV_KERNELS=jit or NUMBA_DISABLE_JIT=1: no AOT build in use")
 
 
 def _bits(a):
@@ -76,6 +75,11 @@ def test_bad_arguments_are_refused_with_the_kernel_and_argument_named():
         f(0.5, 1e-3, z.copy(), z.copy(), np.zeros(3))
     with pytest.raises(TypeError, match=r"takes 5 arguments \(4 given\)"):
         f(0.5, 1e-3, z.copy(), z.copy())
+    ro = z.copy()
+    ro.flags.writeable = False
+    with pytest.raises(TypeError, match=r"argument 2 is written to and must be a writeable array"):
+        f(0.5, 1e-3, ro, z.copy(), z.copy())
+    f(0.5, 1e-3, z.copy(), z.copy(), ro)  # dhat is only read
     sense = K.compiled.functions["sense_batch"]
     with pytest.raises(TypeError, match=r"sense_batch\(\): argument 3 must be an integer, got float"):
         sense(np.zeros(10), np.zeros((1, 5)), np.zeros(1, np.uint64), 1.5, z, np.zeros(1), z.copy(), np.zeros(1))
