@@ -47,14 +47,15 @@ def carry_state(new, old) -> None:
 
 class LockstepInputs:
     """Lockstep: step k waits for its estimate (if the law uses the observer) and its measured
-    outputs (indi laws), matched by stamp; an estimate missing for ``estimate_timeout_s``
-    (wall) makes the law fly on without the observer."""
+    outputs (indi laws), matched by stamp; the estimate of one step missing for
+    ``estimate_timeout_s`` (wall) makes the law fly on without the observer."""
 
     def __init__(self, node: "ControllerNode"):
         self.node = node
         self.estimates: dict[int, np.ndarray] = {}
         self.qdots: dict[int, tuple[float, float]] = {}
         self.waiting_since: float | None = None
+        self.waiting_for: int | None = None  # the step whose estimate the wait is for
 
     def restart(self, ns: int) -> None:
         self.estimates = {k: e for k, e in self.estimates.items() if k == ns}
@@ -98,8 +99,8 @@ class LockstepInputs:
         node = self.node
         if node.k_ns in node.states and node.k_ns not in self.estimates:
             now = time.monotonic()
-            if self.waiting_since is None:
-                self.waiting_since = now
+            if self.waiting_since is None or self.waiting_for != node.k_ns:  # a wait for this step
+                self.waiting_since, self.waiting_for = now, node.k_ns
             elif now - self.waiting_since > node.p["controller.estimate_timeout_s"]:
                 node.fall_back(f"no {T.ESTIMATE.name} stamped {node.k_ns * 1e-9:.6f} s"
                                f" after {now - self.waiting_since:.1f} s")
