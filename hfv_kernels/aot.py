@@ -229,34 +229,27 @@ def checked(name: str, fn, kinds: str):
     nargs = len(kinds.split())
     ndarray, integer = np.ndarray, (int, np.integer)
 
-    def refuse(args):
+    def problem(args) -> str | None:
+        """What is wrong with ``args``, or None."""
         if len(args) != nargs:
-            raise TypeError(f"{name}() takes {nargs} arguments ({len(args)} given)")
+            return f"{name}() takes {nargs} arguments ({len(args)} given)"
         for pos, dtype, ndim in arrays:
             a = args[pos]
             if type(a) is not ndarray or a.dtype is not dtype or a.ndim != ndim:
-                raise TypeError(f"{name}(): argument {pos} must be a {ndim}-d {dtype} array, got "
-                                f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}")
+                return (f"{name}(): argument {pos} must be a {ndim}-d {dtype} array, got "
+                        f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}")
         for pos in written:
             if not args[pos].flags.writeable:
-                raise TypeError(f"{name}(): argument {pos} is written to and must be a writeable array")
+                return f"{name}(): argument {pos} is written to and must be a writeable array"
         for pos in ints:
             if not isinstance(args[pos], integer):
-                raise TypeError(f"{name}(): argument {pos} must be an integer, got {type(args[pos]).__name__}")
+                return f"{name}(): argument {pos} must be an integer, got {type(args[pos]).__name__}"
+        return None
 
     def call(*args):
-        if len(args) != nargs:
-            refuse(args)
-        for pos, dtype, ndim in arrays:
-            a = args[pos]
-            if type(a) is not ndarray or a.dtype is not dtype or a.ndim != ndim:
-                refuse(args)
-        for pos in written:
-            if not args[pos].flags.writeable:
-                refuse(args)
-        for pos in ints:
-            if not isinstance(args[pos], integer):
-                refuse(args)
+        wrong = problem(args)
+        if wrong is not None:
+            raise TypeError(wrong)
         return fn(*args)
     call.__name__ = name
     call.__doc__ = f"{name} (AOT build, arguments checked): see hfv_kernels.step.{name}"
