@@ -187,13 +187,28 @@ class ControllerNode(ParamNode):
         self.dhat_latest = np.zeros((1, 3))
         self.zero = np.zeros((1, 3))
         self.msg_command = M.msg_type(T.COMMAND)()
+        self.heard_ready: set[str] = set()  # names announced on hfv/ready
+        M.subscription(self, T.READY, lambda m: self.heard_ready.add(m.data), T.LATCHED_SUB)
         self.warmed = warm_in_background(self, self.warm)
         self.ready = ReadyAnnouncer(self, self.endpoints_matched, warmed=self.warmed)
 
     def endpoints_matched(self) -> bool:
-        return (self.sub_state.get_publisher_count() >= 1 and self.pub_cmd.get_subscription_count() >= 1
-                and (not self.pending.uses_observer or self.sub_est.get_publisher_count() >= 1)
-                and (not self.pending.needs_qdot or self.sub_out.get_publisher_count() >= 1))
+        """Ready to fly: the inputs the law needs have publishers, and (a law with the observer)
+        every node publishing the estimate has announced ``ready`` itself.
+
+        The plant waits for the controller (``lockstep.wait_for``), not for the observer; so
+        the controller's ``ready`` stands for its observer's too. The observer's own endpoints
+        having matched is what says it will hear state 0 and command 0: a plant that started
+        on the controller's word alone could publish state 0 before its writer had the
+        observer's reader, and the observer would join at state 1, a flight that is not the
+        offline one."""
+        if not (self.sub_state.get_publisher_count() >= 1 and self.pub_cmd.get_subscription_count() >= 1
+                and (not self.pending.needs_qdot or self.sub_out.get_publisher_count() >= 1)):
+            return False
+        if not self.pending.uses_observer:
+            return True
+        observers = {i.node_name for i in self.get_publishers_info_by_topic(self.sub_est.topic_name)}
+        return bool(observers) and observers <= self.heard_ready
 
     # -- parameters -----------------------------------------------------------------------------
     def check_params(self, p: Mapping[str, Any]) -> None:

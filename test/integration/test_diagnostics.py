@@ -6,12 +6,14 @@ the rest of the loop step by step, so each message is the one the test chose.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from hfv_control.ros import runner
 from hfv_control.ros.controller_node import ControllerNode
@@ -30,15 +32,19 @@ NAN = float("nan")
 class Feeder(Node):
     """Plays the rest of the loop: the plant's side (``plays="plant"``: publishes states and
     estimates, keeps the commands) or the controller's and injector's (publishes commands and
-    disturbances, keeps the states). Only one side, as one flight's graph has one plant."""
+    disturbances, keeps the states). Only one side, as one flight's graph has one plant.
+    Publishing the estimate, it announces ``ready`` as an observer does (unless ``announce=False``)."""
 
-    def __init__(self, context, plays: str):
+    def __init__(self, context, plays: str, announce: bool = True):
         super().__init__("feeder", context=context, enable_rosout=False, start_parameter_services=False)
         self.cmds: dict[int, list[float]] = {}
         self.states: dict[int, tuple[float, float, float]] = {}
         if plays == "plant":
             self.pub_state = self.create_publisher(Vector3Stamped, T.STATE.name, qos(T.LOOP_SUB))
             self.pub_est = self.create_publisher(Vector3Stamped, T.ESTIMATE.name, qos(T.LOOP_SUB))
+            self.pub_ready = self.create_publisher(String, T.READY.name, qos(T.READY))
+            if announce:
+                self.announce()
             self.create_subscription(JointState, T.ELEVATOR_CMD.name, lambda m: self.cmds.__setitem__(
                 T.stamp_ns(m.header.stamp), list(m.position)), qos(T.LOOP_SUB))
         else:
@@ -46,6 +52,9 @@ class Feeder(Node):
             self.pub_dist = self.create_publisher(Vector3Stamped, T.DISTURBANCE.name, qos(T.LOOP_SUB))
             self.create_subscription(Vector3Stamped, T.STATE.name, lambda m: self.states.__setitem__(
                 T.stamp_ns(m.header.stamp), (m.vector.x, m.vector.y, m.vector.z)), qos(T.LOOP_SUB))
+
+    def announce(self) -> None:
+        self.pub_ready.publish(String(data=self.get_name()))
 
     @staticmethod
     def vec(ns: int, v) -> Vector3Stamped:
@@ -89,6 +98,35 @@ def test_controller_holds_the_last_good_command_on_a_nan_state(ros_context):
     assert diag.values["controller"]["rejected_estimates"] == "1"
     st = diag.status["controller"]
     assert st.level[0] >= 1 and "non-finite" in st.message
+
+
+def test_a_controller_with_an_observer_is_ready_only_once_the_observer_is(ros_context):
+    """The plant waits for the controller, not the observer: the controller's ``ready`` must
+    stand for the estimate's publisher too (else state 0 can go out before the plant's writer
+    has the observer's reader, and the observer joins at state 1: not the offline flight)."""
+    ctrl = ControllerNode(context=ros_context, enable_rosout=False,
+                          parameter_overrides=runner.node_parameters(ControllerNode_specs(), harsh(1.0)))
+    assert ctrl.pending.uses_observer
+    feeder = Feeder(ros_context, plays="plant", announce=False)
+    ex = make_executor_with(ros_context, [ctrl, feeder])
+    spin_until(ex, lambda: ctrl.sub_state.get_publisher_count() >= 1 and ctrl.sub_est.get_publisher_count() >= 1
+               and ctrl.pub_cmd.get_subscription_count() >= 1 and ctrl.warmed.is_set(), what="matching")
+    end = time.monotonic() + 0.3  # what the announcer polls (every 20 ms) has had its chances
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.02)
+    assert not ctrl.ready.announced, "ready before the estimate's publisher said it was"
+    feeder.announce()
+    spin_until(ex, lambda: ctrl.ready.announced, what="the controller's ready after the observer's")
+
+
+def test_a_controller_without_an_observer_does_not_wait_for_one(ros_context):
+    ctrl = ControllerNode(context=ros_context, enable_rosout=False,
+                          parameter_overrides=runner.node_parameters(ControllerNode_specs(),
+                                                                     harsh(1.0, law="nominal")))
+    assert not ctrl.pending.uses_observer
+    feeder = Feeder(ros_context, plays="plant", announce=False)
+    ex = make_executor_with(ros_context, [ctrl, feeder])
+    spin_until(ex, lambda: ctrl.ready.announced, what="the controller's ready")
 
 
 def ControllerNode_specs():
