@@ -6,9 +6,10 @@ inertia, the modelling error and the disturbance phases):
 1. 1000 runs on 1 and on every core (numba threads): goal <= 1.5 s on 2 cores with a parallel
    speed-up >= 1.8x;
 2. how time grows with runs (1k, 10k, 100k on every core) and with the backend (Dask's
-   LocalCluster, 1k and 10k); the resident memory after each size (a campaign keeps only
-   per-run results: memory must not grow with the runs' length, only a little with their
-   number); goal: 100,000 runs <= 3 min on 2 cores.
+   LocalCluster, 1k and 10k), each streaming its per-run table to a CSV (``--per-run``), as a
+   large campaign is run; the peak resident memory after each size (memory must not grow with
+   the runs' length, and with their number only by the metric columns, 49 bytes a run);
+   goal: 100,000 runs <= 3 min on 2 cores.
 
 ``--quick`` shortens every flight to 2 s and stops at 10k runs (a smoke test of the script);
 ``--max-runs N`` caps the scale series.
@@ -31,10 +32,11 @@ def rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def campaign(runs: int, dur: float, workers: int, backend: str = "local", sets: tuple = ()) -> float:
+def campaign(runs: int, dur: float, workers: int, backend: str = "local", sets: tuple = (),
+             per_run: str | None = None) -> float:
     c = Campaign(laws=("hybrid",), runs=runs, vary=VARY, sets=(f"duration_s={dur}", *sets), chunk_size=1000)
     t0 = time.perf_counter()
-    run_campaign(c, workers=workers, backend=backend, progress="off")
+    run_campaign(c, workers=workers, backend=backend, progress="off", per_run=per_run)
     return time.perf_counter() - t0
 
 
@@ -68,16 +70,18 @@ def main(argv=None) -> int:
     print(f"{'... and with sign for tanh':<40} {no_libm:8.2f} s  (the 3 tanh: {(no_sin - no_libm) / steps * cores * 1e9:.0f} ns;"
           f" the rest of the step: {no_libm / steps * cores * 1e9:.0f} ns)")
 
-    print(f"\nscale ({cores} workers; peak resident memory after each)")
+    import tempfile
+    rows = os.path.join(tempfile.mkdtemp(prefix="hfv-bench-"), "runs.csv")
+    print(f"\nscale ({cores} workers, the per-run table streamed to a CSV; peak resident memory after each)")
     print(f"{'runs':>8} {'backend':>8} {'seconds':>9} {'s per 1k runs':>14} {'peak RSS MiB':>13}")
     sizes = [n for n in (1_000, 10_000, 100_000) if n <= top]
     times = {}
     for n in sizes:
-        t = campaign(n, dur, cores)
+        t = campaign(n, dur, cores, per_run=rows)
         times[n] = t
         print(f"{n:>8} {'local':>8} {t:>9.1f} {1000 * t / n:>14.2f} {rss_mib():>13.0f}")
     for n in [s for s in sizes if s <= 10_000]:
-        t = campaign(n, dur, cores, backend="dask")
+        t = campaign(n, dur, cores, backend="dask", per_run=rows)
         print(f"{n:>8} {'dask':>8} {t:>9.1f} {1000 * t / n:>14.2f} {rss_mib():>13.0f}")
     if 100_000 in times and not args.quick:
         t = times[100_000]

@@ -28,7 +28,11 @@ The runs are split into chunks of ``--chunk-size`` consecutive runs; a chunk is
 one :func:`hfv_control.sim.offline.simulate_batch` call (one compiled call that
 flies its runs one after the other, or over numba's threads with ``--workers``),
 and only theta's metrics and the elevator activity come back (streamed as each run
-flies: constant memory per chunk). Each run is computed alone, so neither
+flies: constant memory per chunk). The chunks are drawn as they are flown (on Dask, a
+window of them in flight), and with ``--per-run FILE.csv`` each chunk's rows of the per-run
+table are written out as it completes, in run order, instead of kept: what a campaign then
+holds grows only by the metric columns the statistics are taken on (49 bytes a run per
+law). Each run is computed alone, so neither
 ``--workers``, ``--backend`` nor ``--chunk-size`` can change a single bit of the result.
 
 The sensor noise is keyed by a run's ``seed``: ``S + i`` when ``delta_iy`` is varied, else
@@ -43,7 +47,7 @@ import shlex
 import sys
 import time
 from dataclasses import dataclass
-from typing import Any, Iterable, Iterator, Mapping
+from typing import Any, Callable, Iterable, Iterator, Mapping
 
 import numpy as np
 from tqdm import tqdm
@@ -84,6 +88,10 @@ DEFAULT_VARY = ("delta_iy",)
 DEFAULT_LAWS = ("nominal", "adaptive", "hybrid")
 DEFAULT_CHUNK = 250
 BACKENDS = ("local", "dask")
+#: Dask: chunks in flight per worker (submitted, not yet collected); the rest are not drawn yet.
+DASK_WINDOW = 4
+#: Where each completed chunk goes (its per-run rows: kept for the result, or written out).
+Sink = Callable[["ChunkTask", Mapping[str, np.ndarray]], None]
 #: How long ``--scheduler ADDR`` may take to answer before the campaign is refused.
 CONNECT_TIMEOUT_S = 10.0
 
@@ -94,6 +102,8 @@ MARGINS = {"ts_s": 3.0, "ess": 1.5e-3, "ov_pct": 3.0}
 METRICS = ("ts_s", "ess", "ov_pct")
 #: Elevator activity per run: RMS of the elevator flown and of its rate.
 ACTIVITY = ("u_rms_deg", "rate_rms_deg_s")
+#: What a chunk brings back per run (:func:`run_chunk`) and the statistics are taken on.
+COLUMNS = ("iy_ratio", "settled", "ts_s", "ess", "ov_pct", *ACTIVITY)
 METRIC_LABELS = {"ts_s": "ts (s)", "ess": "ess (rad)", "ov_pct": "ov (%)", "u_rms_deg": "u rms (deg)",
                  "rate_rms_deg_s": "u' rms (deg/s)"}
 
@@ -305,6 +315,87 @@ class ChunkTask:
     overrides: list
 
 
+#: The per-run table's columns: the run's draws, then its metrics (``CHANNELS`` expand a
+#: per-channel draw into one column each in a CSV).
+PER_RUN = ("draw_seed", "seed", "iy_ratio", "delta_mu_deg", "disturbance_phase_rad", "disturbance_scale",
+           "elevator_delay_steps", "elevator_bandwidth_rad_s", "sensor_noise_std", "settled", *METRICS, *ACTIVITY)
+CHANNELS = ("alpha", "q", "theta")
+
+
+def per_run_table(task: ChunkTask, res: Mapping[str, np.ndarray]) -> dict[str, list]:
+    """One chunk's rows of the per-run table (:data:`PER_RUN`), as plain JSON-ready lists."""
+    base, over = task.base, task.overrides
+    settled, ts = res["settled"], res["ts_s"]
+
+    def finite(v) -> list:
+        return [float(a) if np.isfinite(a) else None for a in v]
+    return {
+        "draw_seed": [base["seed"] + task.start + j for j in range(len(over))],  # Campaign.draw_seed
+        "seed": [o["seed"] for o in over],
+        "iy_ratio": res["iy_ratio"].tolist(),
+        "delta_mu_deg": [o.get("delta_mu_deg", base["delta_mu_deg"]) for o in over],
+        "disturbance_phase_rad": [list(o.get("disturbance.phase_rad", base["disturbance.phase_rad"])) for o in over],
+        "disturbance_scale": [o.get("disturbance_scale", base["disturbance_scale"]) for o in over],
+        "elevator_delay_steps": [o.get("elevator_delay_steps", base["elevator_delay_steps"]) for o in over],
+        "elevator_bandwidth_rad_s": [o.get("elevator_bandwidth_rad_s", base["elevator_bandwidth_rad_s"])
+                                     for o in over],
+        "sensor_noise_std": [list(o.get("sensor.noise_std", base["sensor.noise_std"])) for o in over],
+        "settled": settled.tolist(),
+        "ts_s": [None if not s_ else float(t) for s_, t in zip(settled, ts)],
+        "ess": finite(res["ess"]),
+        "ov_pct": finite(res["ov_pct"]),
+        **{m: finite(res[m]) for m in ACTIVITY},
+    }
+
+
+class PerRunCsv:
+    """The per-run table streamed to a CSV file, a chunk at a time, in (law, run) order.
+
+    Written to ``PATH.part`` and renamed to ``PATH`` once the campaign is whole: an interrupted
+    campaign leaves no file that reads as a finished one. Chunks that complete out of order
+    (Dask) wait in memory for the ones before them: about a submission window's worth, as
+    long as no chunk takes many times longer than the others.
+    """
+
+    def __init__(self, path, laws: tuple, chunks: list[tuple[int, int]]):
+        import csv
+        from pathlib import Path
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")
+        self.order = [(law, a) for law in laws for a, _ in chunks]
+        self.next = 0
+        self.waiting: dict[tuple[str, int], list] = {}
+        self.file = open(self.part, "w", newline="")
+        self.csv = csv.writer(self.file)
+        head = ["law", "run"]
+        for k in PER_RUN:
+            head += [f"{k}.{ch}" for ch in CHANNELS] if k in ("disturbance_phase_rad", "sensor_noise_std") else [k]
+        self.csv.writerow(head)
+
+    def add(self, task: ChunkTask, res: Mapping[str, np.ndarray]) -> None:
+        table = per_run_table(task, res)
+        rows = []
+        for j in range(len(task.overrides)):
+            row: list = [task.law, task.start + j]
+            for k in PER_RUN:
+                v = table[k][j]
+                row += list(v) if isinstance(v, list) else [v]
+            rows.append(["" if v is None else v for v in row])
+        self.waiting[(task.law, task.start)] = rows
+        while self.next < len(self.order) and self.order[self.next] in self.waiting:
+            self.csv.writerows(self.waiting.pop(self.order[self.next]))
+            self.next += 1
+        self.file.flush()
+
+    def close(self, whole: bool) -> None:
+        import os
+        self.file.close()
+        if whole and self.next == len(self.order):
+            os.replace(self.part, self.path)
+        else:
+            os.unlink(self.part)
+
+
 def run_chunk(task: ChunkTask, *, parallel: bool = False) -> dict[str, np.ndarray]:
     """Fly one chunk (one compiled call; ``parallel``: over numba's threads) and score theta."""
     from hfv_control.sim.offline import simulate_batch  # imported here: workers import only what they run
@@ -337,17 +428,15 @@ def progress_bar(total: float, *, mode: str = "auto", stream=None, after_s: floa
 
 # -- execution ---------------------------------------------------------------
 
-def _run_local(tasks: Iterable[ChunkTask], workers: int, progress: tqdm) -> list[dict]:
+def _run_local(tasks: Iterable[ChunkTask], workers: int, progress: tqdm, sink: Sink) -> None:
     """One chunk after the other in this process, each spread over ``workers`` numba threads."""
     import numba
     threads = numba.get_num_threads()
     numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))
     try:
-        out = []
         for task in tasks:
-            out.append(run_chunk(task, parallel=workers > 1))
+            sink(task, run_chunk(task, parallel=workers > 1))
             progress.update(len(task.overrides))
-        return out
     finally:
         numba.set_num_threads(threads)
 
@@ -360,8 +449,10 @@ def local_cluster(workers: int):
                         host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
 
 
-def _run_dask(tasks: Iterable[ChunkTask], workers: int, scheduler: str | None, progress: tqdm) -> list[dict]:
-    tasks = list(tasks)  # every chunk is submitted at once
+def _run_dask(tasks: Iterable[ChunkTask], workers: int, scheduler: str | None, progress: tqdm,
+              sink: Sink) -> None:
+    """The chunks on a Dask cluster, a window of them in flight at a time: the chunks not yet
+    submitted are not drawn yet (constant memory, whatever the number of runs)."""
     try:
         from distributed import Client, as_completed
     except ImportError as e:  # pragma: no cover - depends on the install
@@ -377,17 +468,28 @@ def _run_dask(tasks: Iterable[ChunkTask], workers: int, scheduler: str | None, p
         cluster = local_cluster(workers)
         client = Client(cluster)
     try:
-        futures = [client.submit(run_chunk, t, key=f"hfv-mc-{t.law}-{t.start}-{id(tasks)}", pure=False)
-                   for t in tasks]
-        index = {f.key: j for j, f in enumerate(futures)}
-        results: list[dict | None] = [None] * len(tasks)
-        done = 0
-        for fut in as_completed(futures):
-            j = index[fut.key]
-            results[j] = fut.result()
-            done += len(tasks[j].overrides)
-            progress.update(done - progress.n)
-        return results  # type: ignore[return-value]
+        window = DASK_WINDOW * max(workers, len(client.scheduler_info().get("workers", ())))
+        pending = iter(tasks)
+        running = as_completed()
+        by_key: dict[str, ChunkTask] = {}
+        tag = id(by_key)
+
+        def submit() -> bool:
+            task = next(pending, None)
+            if task is None:
+                return False
+            fut = client.submit(run_chunk, task, key=f"hfv-mc-{task.law}-{task.start}-{tag}", pure=False)
+            by_key[fut.key] = task
+            running.add(fut)
+            return True
+        for _ in range(window):
+            if not submit():
+                break
+        for fut in running:
+            task = by_key.pop(fut.key)
+            sink(task, fut.result())
+            progress.update(len(task.overrides))
+            submit()
     finally:
         client.close()
         if cluster is not None:
@@ -395,28 +497,77 @@ def _run_dask(tasks: Iterable[ChunkTask], workers: int, scheduler: str | None, p
 
 
 def run_campaign(c: Campaign, *, workers: int = 1, backend: str = "local", scheduler: str | None = None,
-                 progress: str = "auto") -> dict:
-    """Fly the campaign and return its result (plain JSON-ready data, see :func:`summarise`)."""
+                 progress: str = "auto", per_run: str | None = None) -> dict:
+    """Fly the campaign and return its result (plain JSON-ready data, see :func:`summarise`).
+
+    ``per_run``: stream every run's row to this CSV file (:class:`PerRunCsv`) instead of
+    keeping the per-run table in the result; what the campaign then holds grows by the
+    metric columns the statistics are taken on (49 bytes a run per law), not by the table."""
     if backend not in BACKENDS:
         raise ParameterError(f"--backend {backend!r}: allowed one of {', '.join(BACKENDS)}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ParameterError(f"--workers {workers!r}: allowed an integer >= 1")
+    columns = Columns(c)
+    tables: dict[str, list] = {law: [] for law in c.laws}
+    try:
+        csv_out = None if per_run is None else PerRunCsv(per_run, c.laws, c.chunks())
+    except OSError as e:
+        raise ParameterError(f"--per-run {per_run}: cannot write it ({e.strerror})") from None
+
+    def sink(task: ChunkTask, res: Mapping[str, np.ndarray]) -> None:
+        columns.add(task, res)
+        if csv_out is not None:
+            csv_out.add(task, res)
+        else:
+            tables[task.law].append((task.start, per_run_table(task, res)))
     tasks = c.tasks()
     bar = progress_bar(c.runs * len(c.laws), mode=progress)
     t0 = time.perf_counter()
+    whole = False
     try:
         if backend == "dask":
-            results = _run_dask(tasks, workers, scheduler, bar)
+            _run_dask(tasks, workers, scheduler, bar, sink)
         else:
-            results = _run_local(tasks, workers, bar)
+            _run_local(tasks, workers, bar, sink)
+        whole = True
     finally:
         bar.close()
+        if csv_out is not None:
+            csv_out.close(whole)
     elapsed = time.perf_counter() - t0
-    return summarise(c, results, elapsed=elapsed, backend=backend,
-                     workers=None if (backend == "dask" and scheduler) else workers, scheduler=scheduler)
+    res = summarise(c, columns.by_law, elapsed=elapsed, backend=backend,
+                    workers=None if (backend == "dask" and scheduler) else workers, scheduler=scheduler,
+                    per_run=None if csv_out is not None else tables)
+    if csv_out is not None:
+        res["per_run_file"] = str(csv_out.path)
+    return res
 
 
 # -- statistics --------------------------------------------------------------
+
+class Columns:
+    """Every run's metrics, per law, in one array per metric (:data:`COLUMNS`), filled chunk by
+    chunk as each completes: 49 bytes a run, and nothing kept of a chunk once it is in."""
+
+    def __init__(self, c: Campaign):
+        self.runs = c.runs
+        self._by_law = {law: {k: np.zeros(c.runs, bool) if k == "settled" else np.full(c.runs, math.nan)
+                              for k in COLUMNS} for law in c.laws}
+        self._filled = dict.fromkeys(c.laws, 0)
+
+    def add(self, task: ChunkTask, res: Mapping[str, np.ndarray]) -> None:
+        n = len(task.overrides)
+        for k, col in self._by_law[task.law].items():
+            col[task.start:task.start + n] = res[k]
+        self._filled[task.law] += n
+
+    @property
+    def by_law(self) -> dict[str, dict[str, np.ndarray]]:
+        for law, n in self._filled.items():
+            if n != self.runs:
+                raise RuntimeError(f"law {law}: got {n} runs back, expected {self.runs}")
+        return self._by_law
+
 
 def _stats(v: np.ndarray) -> dict:
     if v.size == 0:
@@ -442,16 +593,14 @@ def worst_run(settled: np.ndarray, ts: np.ndarray, ess: np.ndarray, ov: np.ndarr
     return int(np.argmax(margin_ratio(settled, ts, ess, ov)))
 
 
-def summarise(c: Campaign, results: Iterable[Mapping], *, elapsed: float | None = None,
-              backend: str = "local", workers: int | None = 1, scheduler: str | None = None) -> dict:
-    """Per law: settle rate, in-margins rate, mean/p5/p50/p95/worst of theta ts, ess, ov,
-    the worst runs (per metric and overall) with their seeds and hfv-sim commands, and
-    every run's draws and metrics."""
-    by_law: dict[str, list] = {law: [] for law in c.laws}
-    for res in results:
-        by_law[res["law"]].append(res)
+def summarise(c: Campaign, columns: Mapping[str, Mapping[str, np.ndarray]], *, elapsed: float | None = None,
+              backend: str = "local", workers: int | None = 1, scheduler: str | None = None,
+              per_run: Mapping[str, list] | None = None) -> dict:
+    """Per law (``columns``: :attr:`Columns.by_law`): settle rate, in-margins rate,
+    mean/p5/p50/p95/worst of theta ts, ess, ov, the worst runs (per metric and overall) with
+    their seeds and hfv-sim commands, and (given ``per_run``: each law's ``(start,
+    per_run_table)`` of every chunk) every run's draws and metrics."""
     base = c.base_params(c.laws[0])
-    over = [c.overrides(i) for i in range(c.runs)]
     out: dict[str, Any] = {
         "scenario": c.scenario, "laws": list(c.laws), "runs": c.runs, "seed": c.seed,
         "draw_seeds": [c.draw_seed(0), c.draw_seed(c.runs - 1)],
@@ -464,11 +613,7 @@ def summarise(c: Campaign, results: Iterable[Mapping], *, elapsed: float | None 
         "elapsed_s": elapsed, "margins": dict(MARGINS), "results": {},
     }
     for law in c.laws:
-        parts = sorted(by_law[law], key=lambda r: r["start"])
-        cat = {k: np.concatenate([p[k] for p in parts])
-               for k in ("iy_ratio", "settled", "ts_s", "ess", "ov_pct", *ACTIVITY)}
-        if len(cat["ess"]) != c.runs:
-            raise RuntimeError(f"law {law}: got {len(cat['ess'])} runs back, expected {c.runs}")
+        cat = columns[law]
         settled, ts, ess, ov = cat["settled"], cat["ts_s"], cat["ess"], cat["ov_pct"]
         ratio = margin_ratio(settled, ts, ess, ov)
         # a run that diverged has no ess (NaN): the statistics are over the others, its row says None
@@ -498,23 +643,8 @@ def summarise(c: Campaign, results: Iterable[Mapping], *, elapsed: float | None 
             "in_margins_rate": float(np.mean(ratio <= 1.0)),
             "stats": stats,
             "worst": worst,
-            "per_run": {
-                "draw_seed": [c.draw_seed(i) for i in range(c.runs)],
-                "seed": [o["seed"] for o in over],
-                "iy_ratio": cat["iy_ratio"].tolist(),
-                "delta_mu_deg": [o.get("delta_mu_deg", base["delta_mu_deg"]) for o in over],
-                "disturbance_phase_rad": [list(o.get("disturbance.phase_rad", base["disturbance.phase_rad"]))
-                                          for o in over],
-                "disturbance_scale": [o.get("disturbance_scale", base["disturbance_scale"]) for o in over],
-                "elevator_delay_steps": [o.get("elevator_delay_steps", base["elevator_delay_steps"]) for o in over],
-                "elevator_bandwidth_rad_s": [o.get("elevator_bandwidth_rad_s", base["elevator_bandwidth_rad_s"])
-                                             for o in over],
-                "sensor_noise_std": [list(o.get("sensor.noise_std", base["sensor.noise_std"])) for o in over],
-                "settled": settled.tolist(),
-                "ts_s": [None if not s else float(t) for s, t in zip(settled, ts)],
-                "ess": [float(v) if np.isfinite(v) else None for v in ess],
-                "ov_pct": [None if not np.isfinite(v) else float(v) for v in ov],
-                **{m: [float(v) if np.isfinite(v) else None for v in cat[m]] for m in ACTIVITY},
-            },
         }
+        if per_run is not None:
+            parts_ = [t for _, t in sorted(per_run[law], key=lambda st: st[0])]
+            out["results"][law]["per_run"] = {k: [v for t in parts_ for v in t[k]] for k in PER_RUN}
     return out

@@ -88,6 +88,18 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
         print(f"    {w['command']}", file=out)
 
 
+def per_run_column(res: Mapping, law: str, metric: str) -> np.ndarray:
+    """``metric`` of every run of ``law`` that has it: from the result's per-run table, or from
+    the CSV file it was streamed to (``--per-run``)."""
+    table = res["results"][law].get("per_run")
+    if table is not None:
+        return np.array([x for x in table[metric] if x is not None], float)
+    import csv
+    with open(res["per_run_file"], newline="") as f:
+        return np.array([float(row[metric]) for row in csv.DictReader(f) if row["law"] == law and row[metric]],
+                        float)
+
+
 def plot(res: Mapping, path: str) -> None:
     """Box plots side by side: one panel per metric, one box per law."""
     import matplotlib
@@ -101,7 +113,7 @@ def plot(res: Mapping, path: str) -> None:
         data, labels = [], []
         for law in laws:
             r = res["results"][law]
-            v = np.array([x for x in r["per_run"][m] if x is not None], float)
+            v = per_run_column(res, law, m)
             data.append(v if v.size else np.array([np.nan]))
             lab = law
             if m == "ts_s":
@@ -157,6 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK, metavar="C",
                     help=f"runs per vectorised batch (default {DEFAULT_CHUNK})")
     ap.add_argument("--json", metavar="FILE", help="write the full result as JSON ('-' for stdout)")
+    ap.add_argument("--per-run", metavar="FILE.csv",
+                    help="stream every run's draws and metrics to this CSV, a chunk at a time, instead of"
+                         " keeping them in the result (the JSON then names the file): for large campaigns")
     ap.add_argument("--plot", metavar="FILE.png", help="box plots of theta ts, ess, ov per law")
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
     ap.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
@@ -187,7 +202,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         c = campaign_from_args(args)
         res = run_campaign(c, workers=args.workers, backend=args.backend, scheduler=args.scheduler,
-                           progress=args.progress)
+                           progress=args.progress, per_run=args.per_run)
     except (ParameterError, LawError) as e:
         print(f"hfv-montecarlo: error: {e}", file=sys.stderr)
         return 2

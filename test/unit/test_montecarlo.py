@@ -147,6 +147,99 @@ def test_dask_backend_equals_local():
     assert strip(dask) == strip(local)
 
 
+def read_per_run(path) -> dict[tuple[str, int], dict]:
+    import csv
+    with open(path, newline="") as f:
+        return {(row["law"], int(row["run"])): row for row in csv.DictReader(f)}
+
+
+def cell(v) -> str:
+    return "" if v is None else str(v)  # what the csv module writes: repr of a float, round-trip exact
+
+
+def expected_rows(res) -> dict[tuple[str, int], dict]:
+    """The result's per-run table as the CSV spells it."""
+    from hfv_control.sim.montecarlo import CHANNELS, PER_RUN
+    out = {}
+    for law, r in res["results"].items():
+        t = r["per_run"]
+        for i in range(res["runs"]):
+            row = {"law": law, "run": str(i)}
+            for k in PER_RUN:
+                if isinstance(t[k][i], list):
+                    row.update({f"{k}.{ch}": cell(v) for ch, v in zip(CHANNELS, t[k][i])})
+                else:
+                    row[k] = cell(t[k][i])
+            out[(law, i)] = row
+    return out
+
+
+@pytest.mark.parametrize("backend", ["local", "dask"])
+def test_per_run_streamed_to_csv_is_the_result_table(tmp_path, monkeypatch, backend):
+    """--per-run: every run's row written chunk by chunk, in run order (Dask: chunks completing out
+    of order, one in flight per worker), the same values as the table kept in the result; the
+    statistics unchanged; no .part file left."""
+    if backend == "dask":
+        pytest.importorskip("distributed", reason="the 'distributed' package is not installed")
+        from hfv_control.sim import montecarlo as mc
+        monkeypatch.setattr(mc, "DASK_WINDOW", 1)
+    c = Campaign(laws=("hybrid", "nominal"), runs=5, seed=3, vary=ALL, sets=("duration_s=0.4",), chunk_size=2)
+    kept = run_campaign(c, progress="off")
+    path = tmp_path / "runs.csv"
+    streamed = run_campaign(c, progress="off", per_run=str(path), backend=backend, workers=2)
+    assert streamed["per_run_file"] == str(path) and not (tmp_path / "runs.csv.part").exists()
+    rows = read_per_run(path)
+    assert list(rows) == [(law, i) for law in c.laws for i in range(c.runs)]  # run order
+    assert rows == expected_rows(kept)
+    streamed.pop("per_run_file")
+    for law in c.laws:
+        assert "per_run" not in streamed["results"][law]
+        kept["results"][law].pop("per_run")
+    assert strip(streamed) == strip(kept)
+
+
+def test_an_interrupted_campaign_leaves_no_per_run_file(tmp_path, monkeypatch):
+    from hfv_control.sim import montecarlo as mc
+    real, calls = mc.run_chunk, []
+
+    def failing(task, **kw):
+        calls.append(task.start)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(task, **kw)
+    monkeypatch.setattr(mc, "run_chunk", failing)
+    path = tmp_path / "runs.csv"
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(Campaign(laws=("hybrid",), runs=4, sets=("duration_s=0.1",), chunk_size=2), progress="off",
+                     per_run=str(path))
+    assert calls == [0, 2] and not path.exists() and not (tmp_path / "runs.csv.part").exists()
+
+
+def test_a_streamed_campaign_holds_no_per_run_table(monkeypatch, tmp_path):
+    """What a --per-run campaign holds grows by the metric columns (49 B a run per law) and the
+    statistics' temporary copies of them, not by the table (Python lists, ~0.7 KB a run): the
+    peak traced memory of 1600 runs against 400 (measured: +263 kB streamed, +897 kB kept)."""
+    import gc
+    import tracemalloc
+
+    def peak(runs: int, per_run) -> int:
+        c = Campaign(laws=("nominal",), runs=runs, sets=("duration_s=0.002",), chunk_size=100)
+        gc.collect()
+        tracemalloc.start()
+        try:
+            run_campaign(c, progress="off", per_run=per_run)
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    out = str(tmp_path / "r.csv")
+    peak(100, out)  # the kernels loaded, the caches filled
+    grow_streamed = peak(1600, out) - peak(400, out)
+    grow_kept = peak(1600, None) - peak(400, None)
+    print(f"1200 more runs: +{grow_streamed / 1e3:.0f} kB streamed, +{grow_kept / 1e3:.0f} kB kept")
+    assert grow_streamed < 1200 * 300, grow_streamed
+    assert grow_kept > 2 * grow_streamed, (grow_kept, grow_streamed)
+
+
 def test_local_cluster_is_loopback_without_dashboard():
     pytest.importorskip("distributed", reason="the 'distributed' package is not installed")
     with local_cluster(1) as cluster:
@@ -173,6 +266,24 @@ def test_cli_json_plot_and_errors(tmp_path, capsys):
         assert "hfv-montecarlo: error:" in capsys.readouterr().err
     with pytest.raises(ParameterError):
         Campaign(runs=2, vary=("nope",))
+
+
+def test_cli_per_run_csv_json_and_plot(tmp_path, capsys):
+    js, png, runs = tmp_path / "mc.json", tmp_path / "mc.png", tmp_path / "runs.csv"
+    argv = ["--runs", "3", "--duration", "0.5", "--laws", "nominal,hybrid", "--json", str(js), "--plot", str(png),
+            "--per-run", str(runs), "--progress", "off", "--chunk-size", "2"]
+    assert montecarlo.main(argv) == 0
+    res = json.loads(js.read_text())
+    assert res["per_run_file"] == str(runs) and all("per_run" not in r for r in res["results"].values())
+    rows = read_per_run(runs)
+    assert len(rows) == 6 and png.read_bytes()[:4] == b"\x89PNG"
+    # the plot's data: the CSV's column, the same values as the table a run without --per-run keeps
+    kept = run_campaign(montecarlo.campaign_from_args(montecarlo.build_parser().parse_args(argv)), progress="off")
+    for law in ("nominal", "hybrid"):
+        np.testing.assert_array_equal(montecarlo.per_run_column(res, law, "ess"),
+                                      np.array(kept["results"][law]["per_run"]["ess"], float))
+    assert montecarlo.main(argv[:-6] + ["--per-run", str(tmp_path / "no" / "such.csv"), "--progress", "off"]) == 2
+    assert "--per-run" in capsys.readouterr().err
 
 
 class FakeTTY(io.StringIO):
