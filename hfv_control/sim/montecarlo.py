@@ -282,9 +282,12 @@ class Campaign:
         """Every law's chunks, each drawn when it is asked for: flown one after the other, a
         campaign holds one chunk's per-run parameters at a time, whatever its number of runs."""
         for law in self.laws:
-            base = self.base_params(law)
             for start, stop in self.chunks():
-                yield ChunkTask(law, base, start, [self.overrides(i) for i in range(start, stop)])
+                yield self.task(law, start, stop)
+
+    def task(self, law: str, start: int, stop: int) -> "ChunkTask":
+        """Runs ``start .. stop - 1`` of ``law``, drawn now."""
+        return ChunkTask(law, self.base_params(law), start, [self.overrides(i) for i in range(start, stop)])
 
     def rerun_command(self, law: str, i: int) -> list[str]:
         """The ``hfv-sim`` command that flies run ``i`` of ``law`` alone."""
@@ -396,6 +399,12 @@ class PerRunCsv:
             os.unlink(self.part)
 
 
+def fly_chunk_of(c: Campaign, law: str, start: int, stop: int) -> dict[str, np.ndarray]:
+    """:func:`run_chunk` of runs ``start .. stop - 1``, drawn where the chunk flies (a Dask
+    worker): what the scheduler holds per chunk is its bounds, not its runs' parameters."""
+    return run_chunk(c.task(law, start, stop))
+
+
 def run_chunk(task: ChunkTask, *, parallel: bool = False) -> dict[str, np.ndarray]:
     """Fly one chunk (one compiled call; ``parallel``: over numba's threads) and score theta."""
     from hfv_control.sim.offline import simulate_batch  # imported here: workers import only what they run
@@ -449,10 +458,11 @@ def local_cluster(workers: int):
                         host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
 
 
-def _run_dask(tasks: Iterable[ChunkTask], workers: int, scheduler: str | None, progress: tqdm,
-              sink: Sink) -> None:
-    """The chunks on a Dask cluster, a window of them in flight at a time: the chunks not yet
-    submitted are not drawn yet (constant memory, whatever the number of runs)."""
+def _run_dask(c: Campaign, workers: int, scheduler: str | None, progress: tqdm, sink: Sink) -> None:
+    """The chunks on a Dask cluster, a window of them in flight at a time. A task is the
+    campaign (sent once) and a chunk's bounds; the worker draws the chunk's runs, and this
+    process draws them again only for the per-run rows of a chunk that has come back, so
+    neither the scheduler nor this process holds the runs of chunks not yet flown or done."""
     try:
         from distributed import Client, as_completed
     except ImportError as e:  # pragma: no cover - depends on the install
@@ -469,25 +479,28 @@ def _run_dask(tasks: Iterable[ChunkTask], workers: int, scheduler: str | None, p
         client = Client(cluster)
     try:
         window = DASK_WINDOW * max(workers, len(client.scheduler_info().get("workers", ())))
-        pending = iter(tasks)
+        campaign = client.scatter(c, broadcast=True)
+        pending = iter([(law, a, b) for law in c.laws for a, b in c.chunks()])
         running = as_completed()
-        by_key: dict[str, ChunkTask] = {}
-        tag = id(by_key)
+        bounds: dict[str, tuple[str, int, int]] = {}
+        tag = id(bounds)
 
         def submit() -> bool:
-            task = next(pending, None)
-            if task is None:
+            chunk = next(pending, None)
+            if chunk is None:
                 return False
-            fut = client.submit(run_chunk, task, key=f"hfv-mc-{task.law}-{task.start}-{tag}", pure=False)
-            by_key[fut.key] = task
+            law, a, b = chunk
+            fut = client.submit(fly_chunk_of, campaign, law, a, b, key=f"hfv-mc-{law}-{a}-{tag}", pure=False)
+            bounds[fut.key] = chunk
             running.add(fut)
             return True
         for _ in range(window):
             if not submit():
                 break
         for fut in running:
-            task = by_key.pop(fut.key)
+            task = c.task(*bounds.pop(fut.key))
             sink(task, fut.result())
+            fut.release()
             progress.update(len(task.overrides))
             submit()
     finally:
@@ -520,15 +533,14 @@ def run_campaign(c: Campaign, *, workers: int = 1, backend: str = "local", sched
             csv_out.add(task, res)
         else:
             tables[task.law].append((task.start, per_run_table(task, res)))
-    tasks = c.tasks()
     bar = progress_bar(c.runs * len(c.laws), mode=progress)
     t0 = time.perf_counter()
     whole = False
     try:
         if backend == "dask":
-            _run_dask(tasks, workers, scheduler, bar, sink)
+            _run_dask(c, workers, scheduler, bar, sink)
         else:
-            _run_local(tasks, workers, bar, sink)
+            _run_local(c.tasks(), workers, bar, sink)
         whole = True
     finally:
         bar.close()
