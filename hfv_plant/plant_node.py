@@ -290,8 +290,19 @@ class PlantNode(ParamNode):
         self.reference = np.array([v.x, v.y, v.z])
 
     def endpoints_matched(self) -> bool:
-        return (self.pub_state.get_subscription_count() >= 2 and self.sub_cmd.get_publisher_count() >= 1
-                and self.sub_dist.get_publisher_count() >= 1)
+        """The inputs have publishers, and every node answering the states (publishing the
+        command, the disturbance or the estimate: each reads ``hfv/state``) has its state
+        reader in this node's graph. The state's writer holds its first message until it has
+        matched every reader the graph knows (:class:`~hfv_plant.ros.messages.LoopPublisher`),
+        so with both, state 0 reaches each of them: a node's own ``ready`` says only that its
+        reader has matched our writer, not that our side knows its reader yet."""
+        if not (self.pub_state.get_subscription_count() >= 2 and self.sub_cmd.get_publisher_count() >= 1
+                and self.sub_dist.get_publisher_count() >= 1):
+            return False
+        readers = {i.node_name for i in self.get_subscriptions_info_by_topic(self.pub_state.topic_name)}
+        answering = {i.node_name for t in (T.ELEVATOR_CMD, T.DISTURBANCE, T.ESTIMATE)
+                     for i in self.get_publishers_info_by_topic(t.name)}
+        return answering <= readers
 
     def clash(self) -> str | None:
         """Another plant in this graph: the message saying so, or None."""

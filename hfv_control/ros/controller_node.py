@@ -151,6 +151,10 @@ class RealtimeInputs:
             node.fall_back(f"the latest estimate is {(node.k_ns - node.estimate_ns) // node.h_ns} steps old")
 
 
+#: How long the controller waits for an estimate publisher's ready before saying so.
+SILENT_WARN_S = 5.0
+
+
 class ControllerNode(ParamNode):
     """The control laws (NDI, adaptive, hybrid, paper_literal, INDI): publishes u_k on hfv/elevator_cmd."""
 
@@ -188,6 +192,8 @@ class ControllerNode(ParamNode):
         self.zero = np.zeros((1, 3))
         self.msg_command = M.msg_type(T.COMMAND)()
         self.heard_ready: set[str] = set()  # names announced on hfv/ready
+        self.silent_since: float | None = None  # an estimate publisher seen that has not announced ready
+        self.told_silent = False
         M.subscription(self, T.READY, lambda m: self.heard_ready.add(m.data), T.LATCHED_SUB)
         self.warmed = warm_in_background(self, self.warm)
         self.ready = ReadyAnnouncer(self, self.endpoints_matched, warmed=self.warmed)
@@ -208,7 +214,17 @@ class ControllerNode(ParamNode):
         if not self.pending.uses_observer:
             return True
         observers = {i.node_name for i in self.get_publishers_info_by_topic(self.sub_est.topic_name)}
-        return bool(observers) and observers <= self.heard_ready
+        if observers and observers <= self.heard_ready:
+            return True
+        silent = sorted(observers - self.heard_ready)
+        if silent and self.silent_since is None:
+            self.silent_since = time.monotonic()
+        elif silent and not self.told_silent and time.monotonic() - self.silent_since > SILENT_WARN_S:
+            self.told_silent = True
+            self.get_logger().warning(
+                f"not ready yet: {', '.join(silent)} publish{'es' if len(silent) == 1 else ''} {self.sub_est.topic_name}"
+                " but never announced hfv/ready (a node standing in for the observer must announce it)")
+        return False
 
     # -- parameters -----------------------------------------------------------------------------
     def check_params(self, p: Mapping[str, Any]) -> None:

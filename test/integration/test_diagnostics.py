@@ -100,7 +100,7 @@ def test_controller_holds_the_last_good_command_on_a_nan_state(ros_context):
     assert st.level[0] >= 1 and "non-finite" in st.message
 
 
-def test_a_controller_with_an_observer_is_ready_only_once_the_observer_is(ros_context):
+def test_a_controller_with_an_observer_is_ready_only_once_the_observer_is(ros_context, monkeypatch):
     """The plant waits for the controller, not the observer: the controller's ``ready`` must
     stand for the estimate's publisher too (else state 0 can go out before the plant's writer
     has the observer's reader, and the observer joins at state 1: not the offline flight)."""
@@ -115,6 +115,10 @@ def test_a_controller_with_an_observer_is_ready_only_once_the_observer_is(ros_co
     while time.monotonic() < end:
         ex.spin_once(timeout_sec=0.02)
     assert not ctrl.ready.announced, "ready before the estimate's publisher said it was"
+    assert not ctrl.told_silent
+    from hfv_control.ros import controller_node
+    monkeypatch.setattr(controller_node, "SILENT_WARN_S", 0.1)
+    spin_until(ex, lambda: ctrl.told_silent, what="the warning naming the silent publisher")
     feeder.announce()
     spin_until(ex, lambda: ctrl.ready.announced, what="the controller's ready after the observer's")
 
