@@ -71,7 +71,8 @@ def main(argv=None) -> int:
           f" the rest of the step: {no_libm / steps * cores * 1e9:.0f} ns)")
 
     import tempfile
-    rows = os.path.join(tempfile.mkdtemp(prefix="hfv-bench-"), "runs.csv")
+    scratch = tempfile.TemporaryDirectory(prefix="hfv-bench-")  # removed at exit, with the 100k-row CSV
+    rows = os.path.join(scratch.name, "runs.csv")
     print(f"\nscale ({cores} workers, the per-run table streamed to a CSV; peak resident memory after each)")
     print(f"{'runs':>8} {'backend':>8} {'seconds':>9} {'s per 1k runs':>14} {'peak RSS MiB':>13}")
     sizes = [n for n in (1_000, 10_000, 100_000) if n <= top]

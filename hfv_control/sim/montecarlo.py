@@ -278,16 +278,20 @@ class Campaign:
         """``[start, stop)`` of each chunk: fixed by ``runs`` and ``chunk_size`` only."""
         return [(a, min(a + self.chunk_size, self.runs)) for a in range(0, self.runs, self.chunk_size)]
 
+    def order(self) -> list[tuple[str, int, int]]:
+        """``(law, start, stop)`` of every chunk, in the order they are flown and reported."""
+        return [(law, a, b) for law in self.laws for a, b in self.chunks()]
+
     def tasks(self) -> Iterator["ChunkTask"]:
         """Every law's chunks, each drawn when it is asked for: flown one after the other, a
         campaign holds one chunk's per-run parameters at a time, whatever its number of runs."""
-        for law in self.laws:
-            for start, stop in self.chunks():
-                yield self.task(law, start, stop)
+        for chunk in self.order():
+            yield self.task(*chunk)
 
     def task(self, law: str, start: int, stop: int) -> "ChunkTask":
         """Runs ``start .. stop - 1`` of ``law``, drawn now."""
-        return ChunkTask(law, self.base_params(law), start, [self.overrides(i) for i in range(start, stop)])
+        return ChunkTask(law, self.base_params(law), start, [self.overrides(i) for i in range(start, stop)],
+                         [self.draw_seed(i) for i in range(start, stop)])
 
     def rerun_command(self, law: str, i: int) -> list[str]:
         """The ``hfv-sim`` command that flies run ``i`` of ``law`` alone."""
@@ -316,6 +320,7 @@ class ChunkTask:
     base: dict
     start: int
     overrides: list
+    draw_seeds: list
 
 
 #: The per-run table's columns: the run's draws, then its metrics (``CHANNELS`` expand a
@@ -323,6 +328,16 @@ class ChunkTask:
 PER_RUN = ("draw_seed", "seed", "iy_ratio", "delta_mu_deg", "disturbance_phase_rad", "disturbance_scale",
            "elevator_delay_steps", "elevator_bandwidth_rad_s", "sensor_noise_std", "settled", *METRICS, *ACTIVITY)
 CHANNELS = ("alpha", "q", "theta")
+#: The per-run draws that are one value per channel.
+PER_CHANNEL = ("disturbance_phase_rad", "sensor_noise_std")
+
+
+def csv_columns() -> list[str]:
+    """The per-run CSV's header: law, run, then :data:`PER_RUN` with a column per channel."""
+    head = ["law", "run"]
+    for k in PER_RUN:
+        head += [f"{k}.{ch}" for ch in CHANNELS] if k in PER_CHANNEL else [k]
+    return head
 
 
 def per_run_table(task: ChunkTask, res: Mapping[str, np.ndarray]) -> dict[str, list]:
@@ -333,7 +348,7 @@ def per_run_table(task: ChunkTask, res: Mapping[str, np.ndarray]) -> dict[str, l
     def finite(v) -> list:
         return [float(a) if np.isfinite(a) else None for a in v]
     return {
-        "draw_seed": [base["seed"] + task.start + j for j in range(len(over))],  # Campaign.draw_seed
+        "draw_seed": list(task.draw_seeds),
         "seed": [o["seed"] for o in over],
         "iy_ratio": res["iy_ratio"].tolist(),
         "delta_mu_deg": [o.get("delta_mu_deg", base["delta_mu_deg"]) for o in over],
@@ -356,24 +371,27 @@ class PerRunCsv:
 
     Written to ``PATH.part`` and renamed to ``PATH`` once the campaign is whole: an interrupted
     campaign leaves no file that reads as a finished one. Chunks that complete out of order
-    (Dask) wait in memory for the ones before them: about a submission window's worth, as
-    long as no chunk takes many times longer than the others.
+    (Dask) wait in memory for the ones before them: at most a submission window's worth
+    (:func:`_run_dask` submits no chunk further than that ahead of the first one not back).
     """
 
-    def __init__(self, path, laws: tuple, chunks: list[tuple[int, int]]):
+    def __init__(self, path, order: list[tuple[str, int, int]]):
         import csv
         from pathlib import Path
-        self.path = Path(path)
+        self.path = Path(path).resolve()
+        if self.path.is_dir():
+            raise ParameterError(f"--per-run {path}: is a directory, give a file name")
         self.part = self.path.with_name(self.path.name + ".part")
-        self.order = [(law, a) for law in laws for a, _ in chunks]
+        self.order = [(law, a) for law, a, _ in order]
         self.next = 0
         self.waiting: dict[tuple[str, int], list] = {}
-        self.file = open(self.part, "w", newline="")
+        try:
+            self.file = open(self.part, "w", newline="")
+        except OSError as e:
+            raise ParameterError(f"--per-run {path}: cannot write it ({e.strerror})") from None
+        self.path.unlink(missing_ok=True)  # replaced: an interrupted campaign leaves no older table behind
         self.csv = csv.writer(self.file)
-        head = ["law", "run"]
-        for k in PER_RUN:
-            head += [f"{k}.{ch}" for ch in CHANNELS] if k in ("disturbance_phase_rad", "sensor_noise_std") else [k]
-        self.csv.writerow(head)
+        self.csv.writerow(csv_columns())
 
     def add(self, task: ChunkTask, res: Mapping[str, np.ndarray]) -> None:
         table = per_run_table(task, res)
@@ -381,8 +399,7 @@ class PerRunCsv:
         for j in range(len(task.overrides)):
             row: list = [task.law, task.start + j]
             for k in PER_RUN:
-                v = table[k][j]
-                row += list(v) if isinstance(v, list) else [v]
+                row += table[k][j] if k in PER_CHANNEL else [table[k][j]]
             rows.append(["" if v is None else v for v in row])
         self.waiting[(task.law, task.start)] = rows
         while self.next < len(self.order) and self.order[self.next] in self.waiting:
@@ -391,12 +408,16 @@ class PerRunCsv:
         self.file.flush()
 
     def close(self, whole: bool) -> None:
+        """Complete: the file takes its name. Not: the part is removed (quietly, so that the
+        campaign's own error is the one reported)."""
+        import contextlib
         import os
         self.file.close()
         if whole and self.next == len(self.order):
             os.replace(self.part, self.path)
         else:
-            os.unlink(self.part)
+            with contextlib.suppress(OSError):
+                os.unlink(self.part)
 
 
 def fly_chunk_of(c: Campaign, law: str, start: int, stop: int) -> dict[str, np.ndarray]:
@@ -478,30 +499,34 @@ def _run_dask(c: Campaign, workers: int, scheduler: str | None, progress: tqdm, 
         cluster = local_cluster(workers)
         client = Client(cluster)
     try:
+        import uuid
         window = DASK_WINDOW * max(workers, len(client.scheduler_info().get("workers", ())))
         campaign = client.scatter(c, broadcast=True)
-        pending = iter([(law, a, b) for law in c.laws for a, b in c.chunks()])
+        order = c.order()
         running = as_completed()
-        bounds: dict[str, tuple[str, int, int]] = {}
-        tag = id(bounds)
+        index: dict[str, int] = {}  # a future's key -> its chunk's place in the order
+        back = [False] * len(order)
+        first_out = submitted = 0  # the first chunk not back yet; how many were submitted
+        tag = uuid.uuid4().hex
 
-        def submit() -> bool:
-            chunk = next(pending, None)
-            if chunk is None:
-                return False
-            law, a, b = chunk
-            fut = client.submit(fly_chunk_of, campaign, law, a, b, key=f"hfv-mc-{law}-{a}-{tag}", pure=False)
-            bounds[fut.key] = chunk
-            running.add(fut)
-            return True
-        for _ in range(window):
-            if not submit():
-                break
+        def submit() -> None:
+            nonlocal submitted
+            while submitted < len(order) and submitted < first_out + window:  # no further ahead than that
+                law, a, b = order[submitted]
+                fut = client.submit(fly_chunk_of, campaign, law, a, b, key=f"hfv-mc-{law}-{a}-{tag}", pure=False)
+                index[fut.key] = submitted
+                running.add(fut)
+                submitted += 1
+        submit()
         for fut in running:
-            task = c.task(*bounds.pop(fut.key))
+            j = index.pop(fut.key)
+            task = c.task(*order[j])
             sink(task, fut.result())
             fut.release()
             progress.update(len(task.overrides))
+            back[j] = True
+            while first_out < len(order) and back[first_out]:
+                first_out += 1
             submit()
     finally:
         client.close()
@@ -522,10 +547,7 @@ def run_campaign(c: Campaign, *, workers: int = 1, backend: str = "local", sched
         raise ParameterError(f"--workers {workers!r}: allowed an integer >= 1")
     columns = Columns(c)
     tables: dict[str, list] = {law: [] for law in c.laws}
-    try:
-        csv_out = None if per_run is None else PerRunCsv(per_run, c.laws, c.chunks())
-    except OSError as e:
-        raise ParameterError(f"--per-run {per_run}: cannot write it ({e.strerror})") from None
+    csv_out = None if per_run is None else PerRunCsv(per_run, c.order())
 
     def sink(task: ChunkTask, res: Mapping[str, np.ndarray]) -> None:
         columns.add(task, res)

@@ -198,6 +198,44 @@ def test_per_run_streamed_to_csv_is_the_result_table(tmp_path, monkeypatch, back
     assert strip(streamed) == strip(kept)
 
 
+def test_per_run_rows_of_chunks_that_come_back_out_of_order_are_written_in_run_order(tmp_path):
+    from hfv_control.sim.montecarlo import PerRunCsv, run_chunk
+    c = Campaign(laws=("nominal",), runs=5, sets=("duration_s=0.05",), chunk_size=2)
+    order = c.order()
+    tasks = [c.task(*chunk) for chunk in order]
+    results = [run_chunk(t) for t in tasks]
+    out = PerRunCsv(tmp_path / "r.csv", order)
+    for j in (2, 1):  # the last chunk, then the middle one: nothing can be written before the first
+        out.add(tasks[j], results[j])
+        assert out.next == 0 and len(out.waiting) == 3 - j
+    out.add(tasks[0], results[0])
+    assert out.next == 3 and not out.waiting
+    out.close(whole=True)
+    rows = read_per_run(tmp_path / "r.csv")
+    assert [k for _, k in rows] == [0, 1, 2, 3, 4]
+    assert [row["draw_seed"] for row in rows.values()] == [str(c.draw_seed(i)) for i in range(5)]
+
+
+def test_per_run_refuses_a_directory_and_replaces_an_older_file(tmp_path, monkeypatch):
+    with pytest.raises(ParameterError, match="is a directory"):
+        run_campaign(Campaign(laws=("nominal",), runs=1, sets=("duration_s=0.05",)), progress="off",
+                     per_run=str(tmp_path))
+    from hfv_control.sim import montecarlo as mc
+    real = mc.run_chunk
+
+    def failing(task, **kw):
+        if task.start == 1:
+            raise KeyboardInterrupt
+        return real(task, **kw)
+    monkeypatch.setattr(mc, "run_chunk", failing)
+    old = tmp_path / "r.csv"
+    old.write_text("an older campaign's table\n")
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(Campaign(laws=("nominal",), runs=2, sets=("duration_s=0.05",), chunk_size=1), progress="off",
+                     per_run=str(old))
+    assert not old.exists() and not (tmp_path / "r.csv.part").exists()  # never the older table as this one's
+
+
 def test_an_interrupted_campaign_leaves_no_per_run_file(tmp_path, monkeypatch):
     from hfv_control.sim import montecarlo as mc
     real, calls = mc.run_chunk, []
@@ -218,7 +256,7 @@ def test_an_interrupted_campaign_leaves_no_per_run_file(tmp_path, monkeypatch):
 def test_a_streamed_campaign_holds_no_per_run_table(monkeypatch, tmp_path):
     """What a --per-run campaign holds grows by the metric columns (49 B a run per law) and the
     statistics' temporary copies of them, not by the table (Python lists, ~0.7 KB a run): the
-    peak traced memory of 1600 runs against 400 (measured: +263 kB streamed, +897 kB kept)."""
+    peak traced memory of 1600 runs against 400 (measured: +244 kB streamed, +845 kB kept)."""
     import gc
     import tracemalloc
 
