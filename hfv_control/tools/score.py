@@ -2,9 +2,12 @@
 
 A folder of bags (what ``make demo`` writes) scores each bag in it. A bag whose flight did not
 reach its planned end, or has missing steps, is *incomplete*: its row says so and gives no
-settling time, verdict or steady-state error. Retunes made while it flew are listed.
+settling time, verdict or steady-state error. A bag whose parameters are not all known (a
+node's were not recorded, or the nodes differ on one) is scored, and its row and a note say
+so. Retunes made while it flew are listed.
 
-Exit status: 0, 1 when a bag of the call is incomplete, 2 when one cannot be read.
+Exit status: 0; 1 when a bag of the call is incomplete or its parameters are not all known;
+2 when one cannot be read.
 """
 from __future__ import annotations
 
@@ -38,12 +41,17 @@ def plot_bag(path: str | Path, out: str | Path) -> None:
            str(out))
 
 
+def parameters_known(r) -> bool:
+    """Every node's parameters recorded, and the nodes agree on the ones they share."""
+    return not r["missing_nodes"] and not r.get("disagreements")
+
+
 def rows_table(results) -> str:
     head = ["bag", "scenario", "law", "theta ts", "ess (rad)", "ov %"]
     rows = []
     for r in results:
         th = r["channels"]["theta"]
-        row = [r["bag"][-40:], str(r["scenario"]), str(r["law"])]
+        row = [r["bag"][-40:], str(r["scenario"]), str(r["law"]) + ("" if parameters_known(r) else " (parameters?)")]
         if r["complete"]:
             row += [fmt_ts(th["settled"], th["ts_s"]), fmt_num(th["ess"], ".2e"), fmt_num(th["ov_pct"], ".2f")]
         else:
@@ -123,7 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(comparison_table(whole, markdown=args.format == "markdown"))
     if failed:
         return 2
-    return 1 if any(not r["complete"] for r in results) else 0
+    return 1 if any(not r["complete"] or not parameters_known(r) for r in results) else 0
 
 
 if __name__ == "__main__":

@@ -141,6 +141,30 @@ def test_a_bag_with_missing_steps_says_how_many_and_where(tmp_path):
     assert r.returncode == 1 and "25 steps missing from t = 1.000 s" in r.stdout
 
 
+def test_a_bag_with_parameters_not_all_known_is_labelled_and_exits_1(tmp_path):
+    """A node's parameters missing, or the nodes differing on one: the flight is scored (its states
+    are what they are), but its row and a note say its parameters are not known, and exit 1."""
+    import shutil
+
+    from hfv_control.io.bag import RUN_KEY
+    src = Path(__file__).resolve().parents[2] / "bags" / "reference" / "paper_harsh-hybrid-2s"
+    ok = subprocess.run([str(BIN / "hfv-score"), str(src)], capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and "(parameters?)" not in ok.stdout, ok.stderr
+    for change, note in (({"missing_nodes": ["/disturbance_injector"]}, "no parameters from /disturbance_injector"),
+                         ({"disagreements": {"control_rate_hz": {"/plant": 1000.0, "/controller": 500.0}}},
+                          "the nodes differ on control_rate_hz")):
+        dst = tmp_path / next(iter(change))
+        shutil.copytree(src, dst)
+        meta = yaml.safe_load((dst / "metadata.yaml").read_text())
+        custom = meta["rosbag2_bagfile_information"]["custom_data"]
+        custom[RUN_KEY] = json.dumps({**json.loads(custom[RUN_KEY]), **change}, sort_keys=True)
+        (dst / "metadata.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+        r = subprocess.run([str(BIN / "hfv-score"), str(dst)], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 1, r.stderr
+        assert "hybrid (parameters?)" in r.stdout and note in r.stdout
+        assert score_bag(dst)["complete"] is True  # the flight itself is whole
+
+
 def test_a_folder_of_bags_scores_each(tmp_path):
     ref = Path(__file__).resolve().parents[2] / "bags" / "reference" / "paper_harsh-hybrid-2s"
     import shutil
