@@ -434,7 +434,7 @@ def run_chunk(task: ChunkTask, *, parallel: bool = False) -> dict[str, np.ndarra
     batch = simulate_batch(ps, record="theta", parallel=parallel)
     res = batch.theta_results
     settled = res[:, 0] == 1.0
-    return {"start": task.start, "law": task.law, "iy_ratio": np.asarray(batch.iy_ratio, float),
+    return {"iy_ratio": np.asarray(batch.iy_ratio, float),
             "settled": settled, "ts_s": np.where(settled, res[:, 1], math.nan), "ess": res[:, 2],
             "ov_pct": res[:, 3], "u_rms_deg": np.degrees(res[:, 5]), "rate_rms_deg_s": np.degrees(res[:, 6])}
 

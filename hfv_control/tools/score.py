@@ -4,7 +4,8 @@ A folder of bags (what ``make demo`` writes) scores each bag in it. A bag whose 
 reach its planned end, or has missing steps, is *incomplete*: its row says so and gives no
 settling time, verdict or steady-state error. A bag whose parameters are not all known (a
 node's were not recorded, or the nodes differ on one) is scored, and its row and a note say
-so. Retunes made while it flew are listed.
+so. The Table-3 comparison with the paper takes only the whole flights whose parameters are
+known. Retunes made while it flew are listed.
 
 Exit status: 0; 1 when a bag of the call is incomplete or its parameters are not all known;
 2 when one cannot be read.
@@ -125,7 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if notes:
                 print()
                 print(notes)
-            whole = [r for r in results if r["complete"]]
+            whole = [r for r in results if r["complete"] and parameters_known(r)]  # what can be set beside the paper
             if whole:
                 print()
                 print(comparison_table(whole, markdown=args.format == "markdown"))

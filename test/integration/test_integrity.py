@@ -143,13 +143,15 @@ def test_a_bag_with_missing_steps_says_how_many_and_where(tmp_path):
 
 def test_a_bag_with_parameters_not_all_known_is_labelled_and_exits_1(tmp_path):
     """A node's parameters missing, or the nodes differing on one: the flight is scored (its states
-    are what they are), but its row and a note say its parameters are not known, and exit 1."""
+    are what they are), but its row and a note say its parameters are not known, it is not set beside
+    the paper, and exit 1."""
     import shutil
 
     from hfv_control.io.bag import RUN_KEY
     src = Path(__file__).resolve().parents[2] / "bags" / "reference" / "paper_harsh-hybrid-2s"
     ok = subprocess.run([str(BIN / "hfv-score"), str(src)], capture_output=True, text=True, timeout=60)
     assert ok.returncode == 0 and "(parameters?)" not in ok.stdout, ok.stderr
+    assert "ours" in ok.stdout  # set beside the paper (Table 3)
     for change, note in (({"missing_nodes": ["/disturbance_injector"]}, "no parameters from /disturbance_injector"),
                          ({"disagreements": {"control_rate_hz": {"/plant": 1000.0, "/controller": 500.0}}},
                           "the nodes differ on control_rate_hz")):
@@ -162,6 +164,7 @@ def test_a_bag_with_parameters_not_all_known_is_labelled_and_exits_1(tmp_path):
         r = subprocess.run([str(BIN / "hfv-score"), str(dst)], capture_output=True, text=True, timeout=60)
         assert r.returncode == 1, r.stderr
         assert "hybrid (parameters?)" in r.stdout and note in r.stdout
+        assert "ours" not in r.stdout, "a flight of unknown parameters set beside the paper's"
         assert score_bag(dst)["complete"] is True  # the flight itself is whole
 
 

@@ -159,14 +159,14 @@ def cell(v) -> str:
 
 def expected_rows(res) -> dict[tuple[str, int], dict]:
     """The result's per-run table as the CSV spells it."""
-    from hfv_control.sim.montecarlo import CHANNELS, PER_RUN
+    from hfv_control.sim.montecarlo import CHANNELS, PER_CHANNEL, PER_RUN
     out = {}
     for law, r in res["results"].items():
         t = r["per_run"]
         for i in range(res["runs"]):
             row = {"law": law, "run": str(i)}
             for k in PER_RUN:
-                if isinstance(t[k][i], list):
+                if k in PER_CHANNEL:
                     row.update({f"{k}.{ch}": cell(v) for ch, v in zip(CHANNELS, t[k][i])})
                 else:
                     row[k] = cell(t[k][i])
@@ -176,9 +176,9 @@ def expected_rows(res) -> dict[tuple[str, int], dict]:
 
 @pytest.mark.parametrize("backend", ["local", "dask"])
 def test_per_run_streamed_to_csv_is_the_result_table(tmp_path, monkeypatch, backend):
-    """--per-run: every run's row written chunk by chunk, in run order (Dask: chunks completing out
-    of order, one in flight per worker), the same values as the table kept in the result; the
-    statistics unchanged; no .part file left."""
+    """--per-run: every run's row written chunk by chunk, in run order (Dask: one chunk in flight
+    per worker; chunks that come back out of order are the next test's), the same values as the
+    table kept in the result; the statistics unchanged; no .part file left."""
     if backend == "dask":
         pytest.importorskip("distributed", reason="the 'distributed' package is not installed")
         from hfv_control.sim import montecarlo as mc
@@ -216,27 +216,14 @@ def test_per_run_rows_of_chunks_that_come_back_out_of_order_are_written_in_run_o
     assert [row["draw_seed"] for row in rows.values()] == [str(c.draw_seed(i)) for i in range(5)]
 
 
-def test_per_run_refuses_a_directory_and_replaces_an_older_file(tmp_path, monkeypatch):
+def test_per_run_refuses_a_directory(tmp_path):
     with pytest.raises(ParameterError, match="is a directory"):
         run_campaign(Campaign(laws=("nominal",), runs=1, sets=("duration_s=0.05",)), progress="off",
                      per_run=str(tmp_path))
-    from hfv_control.sim import montecarlo as mc
-    real = mc.run_chunk
-
-    def failing(task, **kw):
-        if task.start == 1:
-            raise KeyboardInterrupt
-        return real(task, **kw)
-    monkeypatch.setattr(mc, "run_chunk", failing)
-    old = tmp_path / "r.csv"
-    old.write_text("an older campaign's table\n")
-    with pytest.raises(KeyboardInterrupt):
-        run_campaign(Campaign(laws=("nominal",), runs=2, sets=("duration_s=0.05",), chunk_size=1), progress="off",
-                     per_run=str(old))
-    assert not old.exists() and not (tmp_path / "r.csv.part").exists()  # never the older table as this one's
 
 
 def test_an_interrupted_campaign_leaves_no_per_run_file(tmp_path, monkeypatch):
+    """Neither its own part-written table nor an older file under the name it was given."""
     from hfv_control.sim import montecarlo as mc
     real, calls = mc.run_chunk, []
 
@@ -247,13 +234,15 @@ def test_an_interrupted_campaign_leaves_no_per_run_file(tmp_path, monkeypatch):
         return real(task, **kw)
     monkeypatch.setattr(mc, "run_chunk", failing)
     path = tmp_path / "runs.csv"
+    path.write_text("an older campaign's table\n")
     with pytest.raises(KeyboardInterrupt):
         run_campaign(Campaign(laws=("hybrid",), runs=4, sets=("duration_s=0.1",), chunk_size=2), progress="off",
                      per_run=str(path))
-    assert calls == [0, 2] and not path.exists() and not (tmp_path / "runs.csv.part").exists()
+    assert calls == [0, 2] and not (tmp_path / "runs.csv.part").exists()
+    assert not path.exists()  # never the older campaign's table under this one's name
 
 
-def test_a_streamed_campaign_holds_no_per_run_table(monkeypatch, tmp_path):
+def test_a_streamed_campaign_holds_no_per_run_table(tmp_path):
     """What a --per-run campaign holds grows by the metric columns (49 B a run per law) and the
     statistics' temporary copies of them, not by the table (Python lists, ~0.7 KB a run): the
     peak traced memory of 1600 runs against 400 (measured: +244 kB streamed, +845 kB kept)."""
