@@ -70,7 +70,16 @@ def sensor_state_size(cfg) -> int:
     return int(K.N_HIST) + 3 * (int(cfg[K.N_DELAY]) + 1) + int(cfg[K.N_QDELAY]) + 1
 
 
-_HELPERS = {"as_cfg": as_cfg, "actuator_state_size": actuator_state_size, "sensor_state_size": sensor_state_size}
+def work_size(acfgs, model_cfg, scfgs) -> int:
+    """The scratch a run of :func:`hfv_kernels.step.fly_one` needs, for the largest of a batch's
+    actuators ``acfgs`` (N, A_SIZE) and sensors ``scfgs`` (N, N_SIZE)."""
+    acfgs, scfgs = np.atleast_2d(acfgs), np.atleast_2d(scfgs)
+    return (int(K.W_FIXED) + max(actuator_state_size(c) for c in acfgs) + actuator_state_size(model_cfg)
+            + max(sensor_state_size(c) for c in scfgs))
+
+
+_HELPERS = {"as_cfg": as_cfg, "actuator_state_size": actuator_state_size, "sensor_state_size": sensor_state_size,
+            "work_size": work_size}
 
 K = _Kernels()
 

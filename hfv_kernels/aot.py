@@ -53,7 +53,7 @@ EXPORTS: dict[str, str] = {
     "actuator_batch": "a1 a1 a1 w1",
     "actuator_step_batch": "a1 w2 a1 w1",
     "sense_batch": "a1 w2 u1 i a2 a1 w2 w1",
-    "track_series": "a1 a1 f f f w1",
+    "track_series": "a1 a1 f f f w1 w1",
     "observer_estimate_batch": "a1 a2 w2 a2 w2",
     "observer_update_batch": "a1 w2 a2 a2 a1",
     "dhat_rate_batch": "f f w2 w2 a2",
@@ -62,7 +62,7 @@ EXPORTS: dict[str, str] = {
     "mrac_update_batch": "a1 w2 w1 w2 a2 a1 a1 a2",
     "indi_step_batch": "a2 f f w2 a2 a2 a2 a2 a1 a1 b w1",
     "fly_serial": "i i a1 a1 a3 a3 a3 a2 a2 a2 a2 u1 i a2 f f b a1 b a1 f f a1 i f f "
-                  "b w3 w3 w2 w3 w3 w3 w2 w3 w2 w2",
+                  "b w3 w3 w2 w3 w3 w3 w2 w3 w2 w2 w2",
 }
 
 
@@ -159,6 +159,7 @@ def build(verbose: bool = False, into: Path | None = None) -> Path:
             cc = CC(name)
             cc.output_dir = str(d)
             cc.target_cpu = "host"  # the JIT's target too: same instructions, same numbers
+            cc.use_nrt = False  # no export allocates; the JIT's are compiled so too (step.py)
             cc.verbose = verbose
             for fn, kinds in EXPORTS.items():
                 sig = types.void(*(_numba_type(k) for k in kinds.split()))

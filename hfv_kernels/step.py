@@ -19,6 +19,12 @@ Configurations are flat float arrays whose layouts are the constants below (numb
 constants at compile time); per-run states are arrays updated in place. The per-step functions
 are ``inline="always"``: called through numba's calling convention, their array arguments
 cost reference counting on every call, several times the arithmetic of a step.
+
+No kernel allocates: the callers hand in every state and every scratch array (a run's is
+:func:`fly_one`'s ``w``). So every function but the threaded campaign is compiled without
+numba's reference-counting runtime (``_nrt=False``; the AOT build likewise): even inlined,
+each array a function body names is counted in and out with atomic operations through calls,
+which took 40 % of a run-step here (an empty actuator step cost 44 ns with it, 5.5 without).
 """
 from __future__ import annotations
 
@@ -48,7 +54,7 @@ def disturbance(cfg, t, out):
         out[i] = s * (cfg[D_BIAS + i] + cfg[D_AMP + i] * math.sin(cfg[D_OMEGA + i] * t + cfg[D_PHASE + i]))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def disturbance_batch(cfgs, t, out):
     for n in range(cfgs.shape[0]):
         disturbance(cfgs[n], t, out[n])
@@ -71,14 +77,14 @@ def plant_step(phi_t, gamma_t, b, x, u, d, out):
     linear_map(phi_t, gamma_t, x, u * b[0] + d[0], u * b[1] + d[1], u * b[2] + d[2], out)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def plant_step_batch(phi_t, gamma_t, b, x, u, d, out):
     """Per run ``n``: its own ``phi_t[n]``, ``gamma_t[n]``, ``b[n]`` (stacks, possibly broadcast)."""
     for n in range(x.shape[0]):
         plant_step(phi_t[n], gamma_t[n], b[n], x[n], u[n], d[n], out[n])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def linear_map_batch(phi_t, gamma_t, x, w, out):
     for n in range(x.shape[0]):
         linear_map(phi_t[n], gamma_t[n], x[n], w[n, 0], w[n, 1], w[n, 2], out[n])
@@ -111,7 +117,7 @@ def outputs(a, b, v_over_g, l_over_g, x, u, d, out):
     out[6] = v_over_g * (x[1] - alphadot) + l_over_g * qd
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def outputs_batch(a, b, v_over_g, l_over_g, x, u, d, out):
     for n in range(x.shape[0]):
         outputs(a[n], b[n], v_over_g, l_over_g, x[n], u[n], d[n], out[n])
@@ -173,13 +179,13 @@ def actuator_step(cfg, st, u):
     return v
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def actuator_batch(cfg, u, u_prev, out):
     for n in range(u.shape[0]):
         out[n] = actuator(cfg, u[n], u_prev[n])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def actuator_step_batch(cfg, st, u, out):
     for n in range(u.shape[0]):
         out[n] = actuator_step(cfg, st[n], u[n])
@@ -252,7 +258,7 @@ def sense(cfg, st, key, k, x, qd, out):
     return q
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def sense_batch(cfg, st, keys, k, x, qd, out, qout):
     for n in range(x.shape[0]):
         qout[n] = sense(cfg, st[n], keys[n], k, x[n], qd[n], out[n])
@@ -331,10 +337,10 @@ def track_result(st, out):
     out[3] = max(0.0, st[T_OVMAX] / abs(step) * 100.0)
 
 
-@njit(cache=True, error_model="numpy")
-def track_series(t, y, r, band_pct, window_s, out):
-    """The metrics of a whole series (the streaming functions over it)."""
-    st = np.empty(T_SIZE)
+@njit(cache=True, error_model="numpy", _nrt=False)
+def track_series(t, y, r, band_pct, window_s, st, out):
+    """The metrics of a whole series (the streaming functions over it; ``st``: T_SIZE values of
+    scratch)."""
     track_init(st, r, band_pct, t[t.shape[0] - 1] - window_s)
     for k in range(t.shape[0]):
         track(st, t[k], y[k])
@@ -381,13 +387,13 @@ def observer_update(cfg, z, ups, x, u):
         z[i] = z[i] + cfg[O_H] * zdot
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def observer_estimate_batch(cfg, z, ups, x, dhat):
     for n in range(x.shape[0]):
         observer_estimate(cfg, z[n], ups[n], x[n], dhat[n])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def observer_update_batch(cfg, z, ups, x, u):
     for n in range(x.shape[0]):
         observer_update(cfg, z[n], ups[n], x[n], u[n])
@@ -403,7 +409,7 @@ def dhat_rate(gain, h, delta, dhat_prev, dhat):
         dhat_prev[i] = dhat[i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def dhat_rate_batch(gain, h, delta, dhat_prev, dhat):
     for n in range(dhat.shape[0]):
         dhat_rate(gain, h, delta[n], dhat_prev[n], dhat[n])
@@ -422,7 +428,7 @@ def affine(k, x, r, dhat, delta):
     return ((_dot3(x, k[0]) + _dot3(dhat, k[2])) + _dot3(delta, k[3])) + _dot3(r, k[1])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def affine_batch(k, x, r, dhat, delta, out):
     """``r`` (N, 3): one command per run (broadcast by the caller)."""
     for n in range(x.shape[0]):
@@ -460,13 +466,13 @@ def mrac_update(cfg, theta1, theta2, xm, x, u_ndi, u_ndi_m, dhat):
     return theta2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def mrac_control_batch(theta1, theta2, x, u_ndi, out):
     for n in range(x.shape[0]):
         out[n] = mrac_control(theta1[n], theta2[n], x[n], u_ndi[n])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def mrac_update_batch(cfg, theta1, theta2, xm, x, u_ndi, u_ndi_m, dhat):
     for n in range(x.shape[0]):
         theta2[n] = mrac_update(cfg, theta1[n], theta2[n], xm[n], x[n], u_ndi[n], u_ndi_m[n], dhat[n])
@@ -498,7 +504,7 @@ def indi_step(k, filter_gain, b0q, st, x, r, dhat, delta, qdot, u_prev, use_u_pr
     return u
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def indi_step_batch(k, filter_gain, b0q, st, x, r, dhat, delta, qdot, u_prev, use_u_prev, out):
     for n in range(x.shape[0]):
         out[n] = indi_step(k, filter_gain, b0q, st[n], x[n], r[n], dhat[n], delta[n], qdot[n], u_prev[n],
@@ -506,6 +512,17 @@ def indi_step_batch(k, filter_gain, b0q, st, x, r, dhat, delta, qdot, u_prev, us
 
 
 # =================================== whole flights ===================================
+
+#: A run's scratch (``w`` of :func:`fly_one`): its 3-vectors (the truth, the next truth, the
+#: measurement, the disturbance and the one held, the estimate, its rate and last value, the
+#: observer's state and switching term, Theta1, the reference model), INDI's and the metrics'
+#: states, then the plant's actuator, the law's model of it and the sensors (sizes from their
+#: configurations).
+W_X, W_XN, W_XS, W_D, W_DH, W_DHAT, W_DELTA, W_DPREV, W_Z, W_UPS, W_TH1, W_XM = range(0, 36, 3)
+W_I = 36
+W_T = W_I + I_SIZE
+W_FIXED = W_T + T_SIZE
+
 
 #: What a run returns besides its records: theta's [settled, ts, ess, ov, step], then the RMS of
 #: the elevator flown and of its rate (what the actuator is asked to do).
@@ -516,10 +533,10 @@ AFFINE, INDI = 0, 1
 FLOWN, MODEL, COMMAND = 0, 1, 2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
             kind, k, gain, h, adaptive, mcfg, use_obs, ocfg, filter_gain, b0q, model_cfg, u_source,
-            band_pct, window_s, record, xs, xms, us, ds, dh, th1, th2, xmr, ua, result):
+            band_pct, window_s, record, xs, xms, us, ds, dh, th1, th2, xmr, ua, result, w):
     """One run of ``n`` plant steps (``n + 1`` control steps), the discrete scheme in order:
     the sensors, the observer's estimate, the law (and its adaptation), the law's model of the
     actuator and the observer's update with it, the plant's actuator, the truth's RK4 step.
@@ -527,25 +544,24 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
     ``acfg``/``scfg``/``key``: this run's actuator, sensors and noise key; ``model_cfg``: the
     actuator the laws assume (the observer integrates with its output; INDI increments from it
     with ``u_source`` MODEL). Records the truth (``xs``), the measurements (``xms``) and the rest
-    when ``record``; returns theta's metrics and the elevator activity in ``result``."""
-    x = x0.copy()
-    xn = np.empty(3)
-    xm_ = np.empty(3)  # the measured state
-    d = np.zeros(3)
-    d_held = np.zeros(3)
-    dhat = np.zeros(3)
-    delta = np.zeros(3)
-    dhat_prev = np.zeros(3)
-    z = x0.copy()
-    ups = np.zeros(3)
-    theta1 = np.zeros(3)
+    when ``record``; returns theta's metrics and the elevator activity in ``result``. ``w``: at
+    least :func:`work_size` values of scratch, the run's states (every one set here)."""
+    x, xn, xm_, d, d_held = w[W_X:W_X + 3], w[W_XN:W_XN + 3], w[W_XS:W_XS + 3], w[W_D:W_D + 3], w[W_DH:W_DH + 3]
+    dhat, delta, dhat_prev = w[W_DHAT:W_DHAT + 3], w[W_DELTA:W_DELTA + 3], w[W_DPREV:W_DPREV + 3]
+    z, ups, theta1, xm = w[W_Z:W_Z + 3], w[W_UPS:W_UPS + 3], w[W_TH1:W_TH1 + 3], w[W_XM:W_XM + 3]
+    ist, tr = w[W_I:W_I + I_SIZE], w[W_T:W_T + T_SIZE]
+    na = S_FIFO + int(acfg[A_DELAY])
+    nm = S_FIFO + int(model_cfg[A_DELAY])
+    ns = N_HIST + 3 * (int(scfg[N_DELAY]) + 1) + int(scfg[N_QDELAY]) + 1
+    ast, mst = w[W_FIXED:W_FIXED + na], w[W_FIXED + na:W_FIXED + na + nm]
+    sst = w[W_FIXED + na + nm:W_FIXED + na + nm + ns]
+    for i in range(W_FIXED + na + nm + ns):
+        w[i] = 0.0
+    for i in range(3):
+        x[i] = x0[i]
+        z[i] = x0[i]
+        xm[i] = x0[i]
     theta2 = 1.0
-    xm = x0.copy()
-    ist = np.zeros(I_SIZE)
-    ast = np.zeros(S_FIFO + int(acfg[A_DELAY]))
-    mst = np.zeros(S_FIFO + int(model_cfg[A_DELAY]))
-    sst = np.zeros(N_HIST + 3 * (int(scfg[N_DELAY]) + 1) + int(scfg[N_QDELAY]) + 1)
-    tr = np.empty(T_SIZE)
     track_init(tr, r[2], band_pct, (n * h_ns) * 1e-9 - window_s)
     sum_u2 = 0.0
     sum_rate2 = 0.0
@@ -557,12 +573,14 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
         # step 0 (docs/design.md section 3): what the sensors give
         qd = sense(scfg, sst, key, step, x, qdot(a, b, x, u_held, d_held), xm_)
         if step == 0:  # the observer and the reference model start from the first measurement
-            z[:] = xm_
-            xm[:] = xm_
+            for i in range(3):
+                z[i] = xm_[i]
+                xm[i] = xm_[i]
         if record and adaptive:  # Theta_k and xm_k: the values u_k is computed with
-            th1[step, :] = theta1
+            for i in range(3):
+                th1[step, i] = theta1[i]
+                xmr[step, i] = xm[i]
             th2[step] = theta2
-            xmr[step, :] = xm
         # step 1: the observer's estimate
         if use_obs:
             observer_estimate(ocfg, z, ups, xm_, dhat)
@@ -586,11 +604,12 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
             observer_update(ocfg, z, ups, xm_, u_model)
         track(tr, t, x[2])
         if record:
-            xs[step, :] = x
-            xms[step, :] = xm_
+            for i in range(3):
+                xs[step, i] = x[i]
+                xms[step, i] = xm_[i]
+                ds[step, i] = d[i]
+                dh[step, i] = dhat[i]
             us[step] = u
-            ds[step, :] = d
-            dh[step, :] = dhat
         # step 3 for the plant: its actuator; step 5: the truth over the period
         if step < n:
             u_fly = actuator_step(acfg, ast, u)
@@ -600,30 +619,34 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
             if record:
                 ua[step] = u_fly
             plant_step(phi_t, gamma_t, b, x, u_fly, d, xn)
-            x[:] = xn
+            for i in range(3):
+                x[i] = xn[i]
             u_held = u_fly
-        d_held[:] = d
+        for i in range(3):
+            d_held[i] = d[i]
     track_result(tr, result)
     result[5] = math.sqrt(sum_u2 / max(n, 1))
     result[6] = math.sqrt(sum_rate2 / max(n, 1))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def fly_serial(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, keys, kind, k, gain, h, adaptive, mcfg,
                use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s, record, xs, xms, us, ds,
-               dh, th1, th2, xmr, ua, results):
+               dh, th1, th2, xmr, ua, results, work):
+    """Run after run in this thread; ``work``: (1, :func:`work_size`) of scratch."""
     for i in range(phi_t.shape[0]):
         j = i if record else 0
         fly_one(n, h_ns, x0, r, phi_t[i], gamma_t[i], a[i], b[i], dcfg[i], acfg[i], scfg[i], keys[i], kind, k,
                 gain, h, adaptive, mcfg, use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s,
-                record, xs[j], xms[j], us[j], ds[j], dh[j], th1[j], th2[j], xmr[j], ua[j], results[i])
+                record, xs[j], xms[j], us[j], ds[j], dh[j], th1[j], th2[j], xmr[j], ua[j], results[i], work[0])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def fly_parallel(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, keys, kind, k, gain, h, adaptive, mcfg,
-                 use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s, results):
+                 use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s, results, work):
+    """Runs over numba's threads; ``work``: (N, :func:`work_size`) of scratch, a row a run."""
     empty2, empty1 = np.empty((0, 3)), np.empty(0)
     for i in prange(phi_t.shape[0]):
         fly_one(n, h_ns, x0, r, phi_t[i], gamma_t[i], a[i], b[i], dcfg[i], acfg[i], scfg[i], keys[i], kind, k,
                 gain, h, adaptive, mcfg, use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s,
-                False, empty2, empty2, empty1, empty2, empty2, empty2, empty1, empty2, empty1, results[i])
+                False, empty2, empty2, empty1, empty2, empty2, empty2, empty1, empty2, empty1, results[i], work[i])

@@ -40,7 +40,7 @@ def channel_metrics(t: np.ndarray, y: np.ndarray, r: float, *, band_pct: float =
     :func:`hfv_kernels.step.track_series`; the campaigns stream the same functions)."""
     out = np.empty(5)
     kernels.track_series(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(y, dtype=float), float(r),
-                         float(band_pct), float(window_s), out)
+                         float(band_pct), float(window_s), np.empty(int(kernels.T_SIZE)), out)
     return from_kernel(out)
 
 

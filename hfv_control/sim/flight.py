@@ -26,17 +26,18 @@ def fly(n: int, h_ns: int, x0, r, plant, dcfg, acfg, scfg, keys, law, band_pct: 
     results = np.empty((N, K.RESULT_SIZE))
     args = (n, h_ns, f(x0), f(r), plant.phi_t, plant.gamma_t, plant.a, plant.b, f(dcfg), f(acfg), f(scfg),
             np.ascontiguousarray(keys, dtype=np.uint64), *law, float(band_pct), float(window_s))
+    size = K.work_size(acfg, law[10], scfg)  # law[10]: the actuator the law assumes
     if not record:
         if parallel:
-            K.fly_parallel(*args, results)
+            K.fly_parallel(*args, results, np.empty((N, size)))
         else:
             z2, z1 = np.empty((1, 0, 3)), np.empty((1, 0))
-            K.fly_serial(*args, False, z2, z2, z1, z2, z2, z2, z1, z2, z1, results)
+            K.fly_serial(*args, False, z2, z2, z1, z2, z2, z2, z1, z2, z1, results, np.empty((1, size)))
         return None, results
     rec = {"x": np.empty((N, n + 1, 3)), "x_meas": np.empty((N, n + 1, 3)), "u": np.empty((N, n + 1)),
            "d": np.empty((N, n + 1, 3)), "dhat": np.empty((N, n + 1, 3)), "theta1": np.zeros((N, n + 1, 3)),
            "theta2": np.ones((N, n + 1)), "xm": np.full((N, n + 1, 3), np.nan),
            "u_applied": np.full((N, n + 1), np.nan)}
     K.fly_serial(*args, True, rec["x"], rec["x_meas"], rec["u"], rec["d"], rec["dhat"], rec["theta1"],
-                 rec["theta2"], rec["xm"], rec["u_applied"], results)
+                 rec["theta2"], rec["xm"], rec["u_applied"], results, np.empty((1, size)))
     return rec, results
