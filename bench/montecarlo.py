@@ -4,7 +4,10 @@ All in this one process, side by side (paper_harsh, hybrid law, 20 s at 1 kHz, v
 inertia, the modelling error and the disturbance phases):
 
 1. 1000 runs on 1 and on every core (numba threads): goal <= 1.5 s on 2 cores with a parallel
-   speed-up >= 1.8x;
+   speed-up >= 1.8x; where a run-step's time goes: the same campaign without the sines, then
+   without the tanh too; the libm calls alone (the floor while a campaign equals ``simulate()``
+   bit for bit); the shipped one-run loop against a twin compiled with numba's reference
+   counting (why no kernel allocates);
 2. how time grows with runs (1k, 10k, 100k on every core) and with the backend (Dask's
    LocalCluster, 1k and 10k), each streaming its per-run table to a CSV (``--per-run``), as a
    large campaign is run; the peak resident memory after each size (memory must not grow with
@@ -17,6 +20,7 @@ inertia, the modelling error and the disturbance phases):
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import resource
 import sys
@@ -38,6 +42,89 @@ def campaign(runs: int, dur: float, workers: int, backend: str = "local", sets: 
     t0 = time.perf_counter()
     run_campaign(c, workers=workers, backend=backend, progress="off", per_run=per_run)
     return time.perf_counter() - t0
+
+
+def libm_floor(runs: int, steps: int, cores: int) -> float:
+    """Seconds for the libm calls of ``runs`` x ``steps`` run-steps over ``cores`` threads: the
+    disturbance's three ``sin`` (the paper's frequencies, a phase per run) and the observer's three
+    ``tanh`` (arguments within +-1, as the sliding surface gives), nothing else."""
+    import math
+
+    import numba
+    import numpy as np
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=False)
+    def calls(runs, steps, out):
+        for i in prange(runs):
+            acc = 0.0
+            for k in range(steps):
+                t = (k * 1_000_000) * 1e-9
+                acc += math.sin(0.1 * t + 0.001 * i) + math.sin(t + 0.002 * i) + math.sin(10.0 * t + 0.003 * i)
+                s = ((k * 7919 + i) % 2001 - 1000) * 1e-3
+                acc += math.tanh(s) + math.tanh(0.5 * s) + math.tanh(-0.25 * s)
+            out[i] = acc
+
+    out = np.empty(runs)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(min(cores, numba.config.NUMBA_NUM_THREADS))
+    try:
+        calls(2, 2, out[:2])
+        t0 = time.perf_counter()
+        calls(runs, steps, out)
+        return time.perf_counter() - t0
+    finally:
+        numba.set_num_threads(threads)
+
+
+def refcount_twin(runs: int, n: int) -> tuple[float, float]:
+    """Seconds for ``runs`` flights of ``n`` steps in one thread (paper_harsh, hybrid) through the
+    shipped ``fly_serial`` and through a twin compiled from the same source with numba's
+    reference counting on (what ``_nrt=False`` and the caller's scratch arrays avoid)."""
+    import importlib.util
+    import tempfile
+    from pathlib import Path
+
+    import numpy as np
+
+    import hfv_kernels.step as step
+    from hfv_control.sim import flight
+    from hfv_control.sim.montecarlo import SCHEMA
+
+    src = Path(step.__file__).read_text().replace("_nrt=False", "_nrt=True").replace("cache=True", "cache=False")
+    with tempfile.TemporaryDirectory(prefix="hfv-bench-") as d:
+        path = Path(d) / "step_refcounted.py"
+        path.write_text(src)
+        spec = importlib.util.spec_from_file_location("step_refcounted", path)
+        twin = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(twin)
+    c = Campaign(laws=("hybrid",), runs=runs, vary=VARY, sets=(f"duration_s={n / 1000}",), chunk_size=runs)
+    task = c.task("hybrid", 0, runs)
+    calls = {}
+
+    def capture(*args):
+        calls["args"] = args
+    saved = flight.K.fly_serial
+    flight.K.fly_serial = capture
+    try:
+        from hfv_control.sim.offline import simulate_batch
+        simulate_batch([SCHEMA.resolve(o, base=task.base) for o in task.overrides], record="theta")
+    finally:
+        flight.K.fly_serial = saved
+    args = calls["args"]
+    results = args[-2]
+    times, got = {}, {}
+    for name, fn in (("twin", twin.fly_serial), ("shipped", step.fly_serial)):
+        fn(*args)  # compile (the twin) or load from the cache
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            fn(*args)
+            best = min(best, time.perf_counter() - t0)
+        times[name], got[name] = best, results.copy()
+    if not np.array_equal(got["twin"], got["shipped"], equal_nan=True):
+        raise AssertionError("the reference-counted twin flew other numbers")
+    return times["twin"], times["shipped"]
 
 
 def main(argv=None) -> int:
@@ -69,6 +156,13 @@ def main(argv=None) -> int:
           f" of a run-step's {tn / steps * cores * 1e9:.0f} ns per core)")
     print(f"{'... and with sign for tanh':<40} {no_libm:8.2f} s  (the 3 tanh: {(no_sin - no_libm) / steps * cores * 1e9:.0f} ns;"
           f" the rest of the step: {no_libm / steps * cores * 1e9:.0f} ns)")
+
+    floor = libm_floor(1000, 20001 if not args.quick else 2001, cores)
+    print(f"{'the libm calls alone (3 sin, 3 tanh)':<40} {floor:8.2f} s  ({floor / steps * cores * 1e9:.0f} ns a run-step per core:"
+          f" the least 1000 runs can take while a campaign's run equals simulate() bit for bit)")
+    with_nrt, without = refcount_twin(100, 20000 if not args.quick else 2000)
+    print(f"{'100 runs in one thread, the shipped step':<40} {without:8.2f} s  against {with_nrt:.2f} s for the same source "
+          f"compiled with numba's reference counting (_nrt=True): {with_nrt / without:.2f}x")
 
     import tempfile
     scratch = tempfile.TemporaryDirectory(prefix="hfv-bench-")  # removed at exit, with the 100k-row CSV
