@@ -88,16 +88,23 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
         print(f"    {w['command']}", file=out)
 
 
-def per_run_column(res: Mapping, law: str, metric: str) -> np.ndarray:
-    """``metric`` of every run of ``law`` that has it: from the result's per-run table, or from
-    the CSV file it was streamed to (``--per-run``)."""
-    table = res["results"][law].get("per_run")
-    if table is not None:
-        return np.array([x for x in table[metric] if x is not None], float)
+def per_run_columns(res: Mapping, metrics: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
+    """Per law, each of ``metrics`` over the runs that have it: from the result's per-run
+    tables, or from the CSV file they were streamed to (``--per-run``), read once."""
+    laws = list(res["results"])
+    if all(res["results"][law].get("per_run") is not None for law in laws):
+        return {law: {m: np.array([x for x in res["results"][law]["per_run"][m] if x is not None], float)
+                      for m in metrics} for law in laws}
     import csv
+    got: dict[str, dict[str, list]] = {law: {m: [] for m in metrics} for law in laws}
     with open(res["per_run_file"], newline="") as f:
-        return np.array([float(row[metric]) for row in csv.DictReader(f) if row["law"] == law and row[metric]],
-                        float)
+        for row in csv.DictReader(f):
+            cols = got.get(row["law"])
+            if cols is not None:
+                for m in metrics:
+                    if row[m]:
+                        cols[m].append(float(row[m]))
+    return {law: {m: np.array(v, float) for m, v in cols.items()} for law, cols in got.items()}
 
 
 def plot(res: Mapping, path: str) -> None:
@@ -108,12 +115,13 @@ def plot(res: Mapping, path: str) -> None:
     import matplotlib.pyplot as plt
 
     laws = list(res["results"])
+    columns = per_run_columns(res, METRICS)
     fig, axes = plt.subplots(1, 3, figsize=(4.2 * 3, 4.6), constrained_layout=True)
     for ax, m in zip(axes, METRICS):
         data, labels = [], []
         for law in laws:
             r = res["results"][law]
-            v = per_run_column(res, law, m)
+            v = columns[law][m]
             data.append(v if v.size else np.array([np.nan]))
             lab = law
             if m == "ts_s":

@@ -306,9 +306,13 @@ def test_cli_per_run_csv_json_and_plot(tmp_path, capsys):
     assert len(rows) == 6 and png.read_bytes()[:4] == b"\x89PNG"
     # the plot's data: the CSV's column, the same values as the table a run without --per-run keeps
     kept = run_campaign(montecarlo.campaign_from_args(montecarlo.build_parser().parse_args(argv)), progress="off")
+    from_csv, from_table = montecarlo.per_run_columns(res, montecarlo.METRICS), montecarlo.per_run_columns(
+        kept, montecarlo.METRICS)
     for law in ("nominal", "hybrid"):
-        np.testing.assert_array_equal(montecarlo.per_run_column(res, law, "ess"),
-                                      np.array(kept["results"][law]["per_run"]["ess"], float))
+        for m in montecarlo.METRICS:
+            np.testing.assert_array_equal(from_csv[law][m], from_table[law][m])
+        np.testing.assert_array_equal(from_csv[law]["ess"], np.array(kept["results"][law]["per_run"]["ess"], float))
+        assert from_csv[law]["ess"].size == 3
     assert montecarlo.main(argv[:-6] + ["--per-run", str(tmp_path / "no" / "such.csv"), "--progress", "off"]) == 2
     assert "--per-run" in capsys.readouterr().err
 
