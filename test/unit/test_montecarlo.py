@@ -54,6 +54,27 @@ def test_vectorised_equals_sequential(law):
         assert theta.theta_metrics(i).as_dict() == batch.run(i).score()["channels"]["theta"]
 
 
+def test_a_run_in_a_batch_is_its_flight_alone_bit_for_bit():
+    """The one-run loop reuses one scratch row for every run of a batch, the threaded loop has a row
+    a run: nothing of one run may reach the next. The runs differ in what sizes the scratch (the
+    actuator's delay line, longest first) and in their noise, inertia and phase."""
+    q = SCHEMA.resolve({"model.actuator": "custom", "duration_s": 0.5, "sensor.delay_steps": 2,
+                        "sensor.noise_std": 1e-3, "elevator_bandwidth_rad_s": 60.0})
+    ps = [SCHEMA.resolve(o, base=q) for o in (
+        {"elevator_delay_steps": 4, "seed": 1, "delta_iy": 0.2, "disturbance.phase_rad": [0.3, 0.0, 1.0]},
+        {"elevator_delay_steps": 0, "seed": 2, "delta_iy": 0.1},
+        {"elevator_delay_steps": 2, "seed": 3, "delta_mu_deg": 1.0})]
+    full = simulate_batch(ps)
+    for i, p in enumerate(ps):
+        alone = simulate(p)
+        for f in ("x", "u", "dhat", "x_meas", "theta2"):
+            assert np.array_equal(getattr(full, f)[:, i], getattr(alone, f)), (i, f)
+    serial, threaded = simulate_batch(ps, record="theta"), simulate_batch(ps, record="theta", parallel=True)
+    assert np.array_equal(serial.theta_results, full.theta_results, equal_nan=True)
+    assert np.array_equal(threaded.theta_results, full.theta_results, equal_nan=True)
+    assert len({float(v) for v in full.theta_results[:, 5]}) == 3  # three different flights
+
+
 def test_batch_rejects_runs_that_differ_in_shared_parameters():
     c = Campaign(laws=("hybrid",), runs=2, sets=("duration_s=0.1",))
     ps = run_params(c, "hybrid")
