@@ -47,9 +47,8 @@ def campaign(runs: int, dur: float, workers: int, backend: str = "local", sets: 
 def libm_floor(runs: int, steps: int, cores: int) -> float:
     """Seconds for the libm calls of ``runs`` x ``steps`` run-steps over ``cores`` threads: the
     disturbance's three ``sin`` (the paper's frequencies, a phase per run) and the observer's three
-    ``tanh`` (arguments within +-1, as the sliding surface gives), nothing else."""
-    import math
-
+    ``tanh`` (arguments within +-1, as the sliding surface gives), and the few integer and
+    float operations that make their arguments: an estimate of the floor, not a proof."""
     import numba
     import numpy as np
     from numba import njit, prange
@@ -79,8 +78,8 @@ def libm_floor(runs: int, steps: int, cores: int) -> float:
 
 def refcount_twin(runs: int, n: int) -> tuple[float, float]:
     """Seconds for ``runs`` flights of ``n`` steps in one thread (paper_harsh, hybrid) through the
-    shipped ``fly_serial`` and through a twin compiled from the same source with numba's
-    reference counting on (what ``_nrt=False`` and the caller's scratch arrays avoid)."""
+    JIT build of ``fly_serial`` (the AOT build is the same code) and through a twin compiled from
+    the same source with numba's reference counting on: what ``_nrt=False`` saves."""
     import importlib.util
     import tempfile
     from pathlib import Path
@@ -161,7 +160,7 @@ def main(argv=None) -> int:
     print(f"{'the libm calls alone (3 sin, 3 tanh)':<40} {floor:8.2f} s  ({floor / steps * cores * 1e9:.0f} ns a run-step per core:"
           f" the least 1000 runs can take while a campaign's run equals simulate() bit for bit)")
     with_nrt, without = refcount_twin(100, 20000 if not args.quick else 2000)
-    print(f"{'100 runs in one thread, the shipped step':<40} {without:8.2f} s  against {with_nrt:.2f} s for the same source "
+    print(f"{'100 runs in one thread, fly_serial (JIT)':<40} {without:8.2f} s  against {with_nrt:.2f} s for the same source "
           f"compiled with numba's reference counting (_nrt=True): {with_nrt / without:.2f}x")
 
     import tempfile

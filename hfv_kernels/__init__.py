@@ -74,8 +74,9 @@ def work_size(acfgs, model_cfg, scfgs) -> int:
     """The scratch a run of :func:`hfv_kernels.step.fly_one` needs, for the largest of a batch's
     actuators ``acfgs`` (N, A_SIZE) and sensors ``scfgs`` (N, N_SIZE)."""
     acfgs, scfgs = np.atleast_2d(acfgs), np.atleast_2d(scfgs)
-    return (int(K.W_FIXED) + max(actuator_state_size(c) for c in acfgs) + actuator_state_size(model_cfg)
-            + max(sensor_state_size(c) for c in scfgs))
+    longest_sensors = scfgs[np.argmax(3 * scfgs[:, K.N_DELAY] + scfgs[:, K.N_QDELAY])]
+    return (int(K.W_FIXED) + actuator_state_size(acfgs[np.argmax(acfgs[:, K.A_DELAY])])
+            + actuator_state_size(model_cfg) + sensor_state_size(longest_sensors))
 
 
 _HELPERS = {"as_cfg": as_cfg, "actuator_state_size": actuator_state_size, "sensor_state_size": sensor_state_size,

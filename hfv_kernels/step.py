@@ -20,11 +20,14 @@ constants at compile time); per-run states are arrays updated in place. The per-
 are ``inline="always"``: called through numba's calling convention, their array arguments
 cost reference counting on every call, several times the arithmetic of a step.
 
-No kernel allocates: the callers hand in every state and every scratch array (a run's is
-:func:`fly_one`'s ``w``). So every function but the threaded campaign is compiled without
-numba's reference-counting runtime (``_nrt=False``; the AOT build likewise): even inlined,
-each array a function body names is counted in and out with atomic operations through calls,
-which took 40 % of a run-step here (an empty actuator step cost 44 ns with it, 5.5 without).
+No kernel but the threaded campaign allocates: the callers hand in every state and every
+scratch array (a run's is :func:`fly_one`'s ``w``, whose length it checks, since nothing
+below is bounds-checked). So every function but :func:`fly_parallel` (whose ``prange`` needs
+numba's runtime, and which makes two empty placeholders a call) is compiled without numba's
+reference-counting runtime (``_nrt=False``; the AOT build likewise): even inlined, each array
+a function body names is counted in and out with atomic operations through calls. A one-off
+measurement here: an empty actuator step in a loop cost 44 ns with it, 5.5 ns without; the
+bench compares the whole one-run loop with a twin compiled with it (``bench/montecarlo.py``).
 """
 from __future__ import annotations
 
@@ -41,7 +44,7 @@ D_ON, D_START, D_SCALE, D_BIAS, D_AMP, D_OMEGA, D_PHASE = 0, 1, 2, 3, 6, 9, 12
 D_SIZE = 15
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", _nrt=False)
 def disturbance(cfg, t, out):
     """``out[:] = d(t)`` for one run (zeros when off, before ``start`` or with scale 0)."""
     if cfg[D_ON] == 0.0 or t < cfg[D_START] or cfg[D_SCALE] == 0.0:
@@ -519,7 +522,7 @@ def indi_step_batch(k, filter_gain, b0q, st, x, r, dhat, delta, qdot, u_prev, us
 #: states, then the plant's actuator, the law's model of it and the sensors (sizes from their
 #: configurations).
 W_X, W_XN, W_XS, W_D, W_DH, W_DHAT, W_DELTA, W_DPREV, W_Z, W_UPS, W_TH1, W_XM = range(0, 36, 3)
-W_I = 36
+W_I = W_XM + 3
 W_T = W_I + I_SIZE
 W_FIXED = W_T + T_SIZE
 
@@ -553,6 +556,8 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
     na = S_FIFO + int(acfg[A_DELAY])
     nm = S_FIFO + int(model_cfg[A_DELAY])
     ns = N_HIST + 3 * (int(scfg[N_DELAY]) + 1) + int(scfg[N_QDELAY]) + 1
+    if w.shape[0] < W_FIXED + na + nm + ns:  # no bounds checks below: a short row would be overrun
+        raise ValueError("fly_one: the scratch row is shorter than this run needs (hfv_kernels.work_size)")
     ast, mst = w[W_FIXED:W_FIXED + na], w[W_FIXED + na:W_FIXED + na + nm]
     sst = w[W_FIXED + na + nm:W_FIXED + na + nm + ns]
     for i in range(W_FIXED + na + nm + ns):
@@ -634,6 +639,8 @@ def fly_serial(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, keys, kin
                use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s, record, xs, xms, us, ds,
                dh, th1, th2, xmr, ua, results, work):
     """Run after run in this thread; ``work``: (1, :func:`work_size`) of scratch."""
+    if work.shape[0] < 1:
+        raise ValueError("fly_serial: work needs one scratch row")
     for i in range(phi_t.shape[0]):
         j = i if record else 0
         fly_one(n, h_ns, x0, r, phi_t[i], gamma_t[i], a[i], b[i], dcfg[i], acfg[i], scfg[i], keys[i], kind, k,
@@ -645,6 +652,8 @@ def fly_serial(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, keys, kin
 def fly_parallel(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, keys, kind, k, gain, h, adaptive, mcfg,
                  use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s, results, work):
     """Runs over numba's threads; ``work``: (N, :func:`work_size`) of scratch, a row a run."""
+    if work.shape[0] < phi_t.shape[0]:
+        raise ValueError("fly_parallel: work needs a scratch row per run")
     empty2, empty1 = np.empty((0, 3)), np.empty(0)
     for i in prange(phi_t.shape[0]):
         fly_one(n, h_ns, x0, r, phi_t[i], gamma_t[i], a[i], b[i], dcfg[i], acfg[i], scfg[i], keys[i], kind, k,

@@ -26,7 +26,8 @@ def fly(n: int, h_ns: int, x0, r, plant, dcfg, acfg, scfg, keys, law, band_pct: 
     results = np.empty((N, K.RESULT_SIZE))
     args = (n, h_ns, f(x0), f(r), plant.phi_t, plant.gamma_t, plant.a, plant.b, f(dcfg), f(acfg), f(scfg),
             np.ascontiguousarray(keys, dtype=np.uint64), *law, float(band_pct), float(window_s))
-    size = K.work_size(acfg, law[10], scfg)  # law[10]: the actuator the law assumes
+    *_, model_cfg, _u_source = law  # the actuator the law assumes (Law.kernel_args)
+    size = K.work_size(acfg, model_cfg, scfg)
     if not record:
         if parallel:
             K.fly_parallel(*args, results, np.empty((N, size)))

@@ -75,6 +75,51 @@ def test_a_run_in_a_batch_is_its_flight_alone_bit_for_bit():
     assert len({float(v) for v in full.theta_results[:, 5]}) == 3  # three different flights
 
 
+def test_the_one_run_loop_sets_every_state_of_its_scratch_and_checks_its_length():
+    """At the kernels: scratch rows full of NaN or 1e300 fly the numbers a fresh row does, run by
+    run, with per-run sensor delays too (which the parameters cannot vary within a batch), in
+    the AOT and the JIT build and over threads; a row shorter than a run needs is refused."""
+    from hfv_kernels import K, step
+    q = SCHEMA.resolve({"model.actuator": "custom", "duration_s": 0.3, "sensor.delay_steps": 1,
+                        "sensor.noise_std": 1e-3, "elevator_bandwidth_rad_s": 60.0})
+    ps = [SCHEMA.resolve(dict(o, seed=i), base=q) for i, o in enumerate(
+        ({"elevator_delay_steps": 4}, {"elevator_delay_steps": 0}, {"elevator_delay_steps": 2}))]
+    got = {}
+    saved = K.fly_serial
+    K.fly_serial = lambda *a: got.setdefault("args", list(a))
+    try:
+        simulate_batch(ps, record="theta")
+    finally:
+        K.fly_serial = saved
+    args = got["args"][:36]  # without the results and the scratch
+    scfg = args[10].copy()
+    scfg[:, K.N_DELAY], scfg[:, K.N_QDELAY] = (5, 0, 1), (3, 0, 4)
+    args[10] = scfg
+    model_cfg = args[22]
+    size = K.work_size(args[9], model_cfg, scfg)
+
+    def alone(i):
+        one = [a[i:i + 1] if 4 <= j <= 11 else a for j, a in enumerate(args)]
+        res = np.empty((1, K.RESULT_SIZE))
+        step.fly_serial(*one, res, np.zeros((1, K.work_size(one[9], model_cfg, one[10]))))
+        return res[0]
+    expected = np.array([alone(i) for i in range(3)])
+    assert len({float(v) for v in expected[:, 5]}) == 3
+    for fly in (K.fly_serial, step.fly_serial):
+        for fill in (np.nan, 1e300):
+            res = np.empty((3, K.RESULT_SIZE))
+            fly(*args, res, np.full((1, size), fill))
+            assert np.array_equal(res, expected, equal_nan=True), (fly, fill)
+    res = np.empty((3, K.RESULT_SIZE))
+    step.fly_parallel(*args[:26], res, np.full((3, size), np.nan))
+    assert np.array_equal(res, expected, equal_nan=True)
+    for fly in (K.fly_serial, step.fly_serial):
+        with pytest.raises(ValueError, match="scratch row is shorter"):
+            fly(*args, np.empty((3, K.RESULT_SIZE)), np.zeros((1, size - 1)))
+    with pytest.raises(ValueError, match="a scratch row per run"):
+        step.fly_parallel(*args[:26], np.empty((3, K.RESULT_SIZE)), np.zeros((2, size)))
+
+
 def test_batch_rejects_runs_that_differ_in_shared_parameters():
     c = Campaign(laws=("hybrid",), runs=2, sets=("duration_s=0.1",))
     ps = run_params(c, "hybrid")
