@@ -5,10 +5,15 @@ publish then fails ("publisher's context is invalid") and is logged as FATAL. He
 only sets a flag: the spin loop sees it between callbacks, ends, destroys its nodes and shuts
 rclpy down itself, so Ctrl-C never prints a traceback and a bag being written is closed.
 Initialise rclpy with ``signal_handler_options=SignalHandlerOptions.NO`` (:func:`rclpy_init`).
+
+SIGUSR1 prints the Python stack of every thread to stderr and the process goes on
+(``kill -USR1 <pid>``, :mod:`faulthandler`): what a process that does not stop is doing.
 """
 from __future__ import annotations
 
+import faulthandler
 import signal
+import sys
 import threading
 from typing import Sequence
 
@@ -26,6 +31,8 @@ def install(keep: bool = False) -> dict:
     executable keeps the Ctrl-C that came while it was still importing, see :func:`launch`)."""
     if not keep:
         _STOP.clear()
+    if hasattr(signal, "SIGUSR1"):
+        faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
     return {sig: signal.signal(sig, _handler) for sig in _SIGNALS}
 
 

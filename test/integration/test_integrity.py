@@ -308,11 +308,24 @@ def test_sigint_to_the_node_executables_prints_no_fatal_and_no_traceback(tmp_pat
         while "flight starts" not in (tmp_path / "plant.log").read_text() and time.monotonic() < deadline:
             time.sleep(0.2)
         assert "flight starts" in (tmp_path / "plant.log").read_text(), kids.log_tail("plant")
+        # SIGUSR1: every thread's stack on stderr, and the node flies on (signals.install)
+        os.kill(kids.procs["controller"].pid, signal.SIGUSR1)
+        deadline = time.monotonic() + 10
+        while "most recent call first" not in (tmp_path / "controller.log").read_text() \
+                and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert "most recent call first" in (tmp_path / "controller.log").read_text()
         time.sleep(1.0)
+        assert all(pr.poll() is None for pr in kids.procs.values())
         for pr in kids.procs.values():
             os.killpg(pr.pid, signal.SIGINT)
         for name, pr in kids.procs.items():
-            pr.wait(timeout=30)
+            try:
+                pr.wait(timeout=30)
+            except subprocess.TimeoutExpired:  # where it is stuck, in the failure's message
+                os.kill(pr.pid, signal.SIGUSR1)
+                time.sleep(2.0)
+                pytest.fail(f"{name} still running 30 s after SIGINT: {kids.log_tail(name, 60)}")
     finally:
         kids.stop()
     for name in kids.procs:
