@@ -31,8 +31,7 @@ def install(keep: bool = False) -> dict:
     executable keeps the Ctrl-C that came while it was still importing, see :func:`launch`)."""
     if not keep:
         _STOP.clear()
-    if hasattr(signal, "SIGUSR1"):
-        faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
+    _stacks_on_sigusr1()
     return {sig: signal.signal(sig, _handler) for sig in _SIGNALS}
 
 
@@ -47,6 +46,18 @@ def launch(module: str, attr: str = "main") -> int:
     if stop_requested():
         return 0
     return target()
+
+
+def _stacks_on_sigusr1() -> None:
+    """SIGUSR1: every thread's stack to the process's stderr (its file descriptor, where a node's
+    log goes; none when there is none, e.g. a GUI interpreter)."""
+    stream = sys.__stderr__
+    if not hasattr(signal, "SIGUSR1") or stream is None:
+        return
+    try:
+        faulthandler.register(signal.SIGUSR1, file=stream, all_threads=True)
+    except (OSError, ValueError, RuntimeError):  # no usable file descriptor behind it
+        pass
 
 
 def restore(saved: dict) -> None:
