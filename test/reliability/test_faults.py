@@ -133,7 +133,12 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     command diverges (offline too: README, "A restarted node"). The controller case
     therefore flies the stable airframe without the disturbance, and restarts the
     controller with a new command (5 deg): only a controller that is flying again
-    gets theta there, a frozen elevator keeps it at 3.27 deg.
+    gets theta there, a frozen elevator keeps it at 3.27 deg. It flies indi_observer,
+    not hybrid: a stable airframe does not make a stable loop, and hybrid's delay
+    margin (6.8 ms, docs/scorecard.md) is about one 200 Hz period, which realtime's
+    latency on a starved machine exceeds. A CI run's restarted hybrid controller
+    departed so (|theta - theta_c| 3732 deg over the last second, elevator unlimited);
+    indi_observer's margin is about 90 ms.
     """
     rate = 200.0
     sets = {"duration_s": 20.0, "mode": "realtime", "control_rate_hz": rate, "step_timeout_s": 0.5,
@@ -149,7 +154,7 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
         # airframe in a CI run whose machine was starved (|x| 2.3e37). The mirror airframe cannot depart;
         # a rejoin is what is under test here, the laws' robustness is docs/scorecard.md's
         sets.update({"aero.cm_a": -run_parameters("paper_harsh")["aero.cm_a"]})
-    law = "indi_observer" if name == "disturbance_injector" else "hybrid"
+    law = "hybrid" if name == "observer" else "indi_observer"  # the observer case: hybrid falls back to adaptive
     p = run_parameters("paper_harsh", law=law, sets=sets)
     theta_c = (restart_with or p)["theta_c_deg"]
     k_kill = int(3.0 * rate)  # settled by then (ts ~2.4 s)
