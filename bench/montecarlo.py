@@ -26,6 +26,8 @@ import resource
 import sys
 import time
 
+from hfv_plant.model import seed_doubles
+
 from hfv_control.sim.montecarlo import Campaign, run_campaign
 
 VARY = ("delta_iy", "delta_mu_deg", "disturbance_phase")
@@ -39,6 +41,7 @@ def rss_mib() -> float:
 def campaign(runs: int, dur: float, workers: int, backend: str = "local", sets: tuple = (),
              per_run: str | None = None) -> float:
     c = Campaign(laws=("hybrid",), runs=runs, vary=VARY, sets=(f"duration_s={dur}", *sets), chunk_size=1000)
+    seed_doubles.cache_clear()  # every campaign here draws the same seeds: none may find them drawn
     t0 = time.perf_counter()
     run_campaign(c, workers=workers, backend=backend, progress="off", per_run=per_run)
     return time.perf_counter() - t0
@@ -146,6 +149,10 @@ def main(argv=None) -> int:
     if not args.quick:
         print(f"goal: 1000 runs x 20 s <= 1.5 s on 2 cores: {tn:.2f} s ({'met' if tn <= 1.5 else 'not met'})")
     print(f"goal: parallel speed-up >= 1.8x: {t1 / tn:.2f}x ({'met' if t1 / tn >= 1.8 else 'not met'})")
+    # the same campaign with one-step flights: what is not the compiled flight (drawing each run's
+    # parameters, validating them, building its plant and configurations) runs in Python on one core
+    setup = min(campaign(1000, 0.001, cores) for _ in range(3))
+    print(f"{'1000 runs of one step (the set-up)':<40} {setup:8.2f} s  ({100 * setup / tn:.0f} % of the 1000-run campaign)")
     # Where a run-step's time goes: the libm calls (the disturbance's three sines, the observer's
     # three tanh) are what the arithmetic cannot do without; the same campaign without them.
     no_sin = campaign(1000, dur, cores, sets=("disturbance_scale=0",))

@@ -5,6 +5,7 @@ input ``u = delta_e`` (rad). Everything here is pure numpy.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
@@ -121,15 +122,13 @@ def state_matrices(vehicle: Vehicle, aero: Aero, *, mu: float | None = None,
     mu = vehicle.mu_ide if mu is None else mu
     d = derivatives(vehicle, aero, iy)
     gs = vehicle.gravity / vehicle.speed * math.sin(mu)
-    a = np.array([
-        [-d.y_a + gs, 1.0, -gs],
-        [d.mz_a - d.mz_ad * (d.y_a - gs), d.mz_q + d.mz_ad, -d.mz_ad * gs],
-        [0.0, 1.0, 0.0],
-    ])
-    b = np.array([-d.y_de, d.mz_de - d.mz_ad * d.y_de, 0.0])
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+    a0 = (-d.y_a + gs, 1.0, -gs)
+    a1 = (d.mz_a - d.mz_ad * (d.y_a - gs), d.mz_q + d.mz_ad, -d.mz_ad * gs)
+    b = (-d.y_de, d.mz_de - d.mz_ad * d.y_de, 0.0)
+    # checked as floats, before any array is built: a campaign builds two pairs a run
+    if not all(map(math.isfinite, (*a0, *a1, *b))):
         raise ValueError("the vehicle and aerodynamic parameters give a non-finite A or B")
-    return a, b
+    return np.array([a0, a1, (0.0, 1.0, 0.0)]), np.array(b)
 
 
 def output_matrices(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -174,12 +173,27 @@ def outputs(x: np.ndarray, u: np.ndarray, d: np.ndarray, a: np.ndarray, b: np.nd
     return out.reshape(shape + (7,))
 
 
+#: How many doubles :func:`seed_doubles` draws: the inertia's ``r`` and a Monte Carlo run's
+#: eight other draws (hfv_control.sim.montecarlo).
+SEED_DOUBLES = 9
+
+
+@functools.lru_cache(maxsize=4096)
+def seed_doubles(seed: int) -> tuple[float, ...]:
+    """The first :data:`SEED_DOUBLES` doubles of ``numpy.random.default_rng(seed)``.
+
+    Cached: a campaign's run draws its parameters and its plant's inertia from the same
+    seed, and seeding a generator (about 45 us) was a fifth of a run's set-up.
+    """
+    return tuple(np.random.default_rng(seed).random(SEED_DOUBLES).tolist())
+
+
 def inertia_draw(iy0: float, delta_iy: float, seed: int) -> float:
     """``Iy = Iy0 (1 + dIy (2r - 1))`` with ``r ~ U(0,1)`` drawn from ``seed``.
 
     ``r`` is the first double of ``numpy.random.default_rng(seed)``.
     """
-    r = np.random.default_rng(seed).random()
+    r = seed_doubles(seed)[0]
     return iy0 * (1.0 + delta_iy * (2.0 * r - 1.0))
 
 
@@ -197,9 +211,11 @@ class Plant:
     b0: np.ndarray
 
     @classmethod
-    def build(cls, vehicle: Vehicle, aero: Aero, *, iy: float, delta_mu: float) -> "Plant":
+    def build(cls, vehicle: Vehicle, aero: Aero, *, iy: float, delta_mu: float,
+              nominal: tuple[np.ndarray, np.ndarray] | None = None) -> "Plant":
+        """``nominal``: ``(A0, B0)`` of this vehicle and aerodynamics if already at hand (shared, not copied)."""
         a, b = state_matrices(vehicle, aero, mu=vehicle.mu_ide + delta_mu, iy=iy)
-        a0, b0 = state_matrices(vehicle, aero)
+        a0, b0 = state_matrices(vehicle, aero) if nominal is None else nominal
         return cls(vehicle, aero, iy, vehicle.mu_ide + delta_mu, a, b, a0, b0)
 
     @property

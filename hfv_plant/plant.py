@@ -20,11 +20,14 @@ def period_ns(rate_hz: float) -> int:
     return int(round(1e9 / rate_hz))
 
 
-def build_plant(p: Mapping[str, Any]) -> Plant:
-    """Truth plant and nominal model of the run described by ``p``."""
-    vehicle = vehicle_from_params(p)
+def build_plant(p: Mapping[str, Any], like: Plant | None = None) -> Plant:
+    """Truth plant and nominal model of the run described by ``p``; the nominal model is
+    ``like``'s if that plant has the same vehicle and aerodynamics (a batch's runs)."""
+    vehicle, aero = vehicle_from_params(p), aero_from_params(p)
     iy = inertia_draw(vehicle.iy0, p["delta_iy"], p["seed"])
-    return Plant.build(vehicle, aero_from_params(p), iy=iy, delta_mu=math.radians(p["delta_mu_deg"]))
+    same = like is not None and like.vehicle == vehicle and like.aero == aero
+    return Plant.build(vehicle, aero, iy=iy, delta_mu=math.radians(p["delta_mu_deg"]),
+                       nominal=(like.a0, like.b0) if same else None)
 
 
 def step_count(p: Mapping[str, Any]) -> int:
@@ -66,8 +69,8 @@ class BatchPlant:
     """
 
     def __init__(self, ps: Sequence[Mapping[str, Any]]):
-        self.plants = [build_plant(p) for p in ps]
-        first = self.plants[0]
+        first = build_plant(ps[0])
+        self.plants = [first] + [build_plant(p, like=first) for p in ps[1:]]
         self.vehicle, self.a0, self.b0 = first.vehicle, first.a0, first.b0
         self.a = _f(np.stack([pl.a for pl in self.plants]))
         self.b = _f(np.stack([pl.b for pl in self.plants]))

@@ -9,6 +9,7 @@ run. :func:`simulate` is the N = 1 case.
 """
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -70,11 +71,13 @@ def check_batch(ps: Sequence[Mapping[str, Any]]) -> None:
         raise ValueError("simulate_batch needs at least one run")
     first = ps[0]
     shared = [k for k in first if k not in PER_RUN_KEYS]
+    values = operator.itemgetter(*shared)  # one tuple comparison a run; the names only for an error
+    first_values = values(first)
     for i, p in enumerate(ps[1:], 1):
         if p.keys() != first.keys():
             raise ValueError(f"run {i} has a different parameter set from run 0")
-        diff = [k for k in shared if p[k] != first[k]]
-        if diff:
+        if values(p) != first_values:
+            diff = [k for k in shared if p[k] != first[k]]
             raise ValueError(f"run {i} differs from run 0 in {', '.join(diff)}: only "
                              f"{', '.join(PER_RUN_KEYS)} may vary within a batch")
         if first.get("model.actuator") == "plant":
