@@ -135,7 +135,7 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     controller with a new command (5 deg): only a controller that is flying again
     gets theta there, a frozen elevator keeps it at 3.27 deg. It flies indi_observer,
     not hybrid: a stable airframe does not make a stable loop, and hybrid's delay
-    margin (6.8 ms, docs/scorecard.md) is about one 200 Hz period, which realtime's
+    margin (6.8 ms at 1 kHz, docs/scorecard.md) is about one 200 Hz period, which realtime's
     latency on a starved machine exceeds. A CI run's restarted hybrid controller
     departed so (|theta - theta_c| 3732 deg over the last second, elevator unlimited);
     indi_observer's margin is about 90 ms.
