@@ -8,6 +8,8 @@ Initialise rclpy with ``signal_handler_options=SignalHandlerOptions.NO`` (:func:
 
 SIGUSR1 prints the Python stack of every thread to stderr and the process goes on
 (``kill -USR1 <pid>``, :mod:`faulthandler`): what a process that does not stop is doing.
+A node's teardown runs under :func:`exit_if_stuck`: stuck for :data:`TEARDOWN_S`, the
+process prints the same stacks and exits 1, so a Ctrl-C always ends it.
 """
 from __future__ import annotations
 
@@ -58,6 +60,29 @@ def _stacks_on_sigusr1() -> None:
         faulthandler.register(signal.SIGUSR1, file=stream, all_threads=True)
     except (OSError, ValueError, RuntimeError):  # no usable file descriptor behind it
         pass
+
+
+#: How long a node's teardown (executor, node, rclpy: each waits on DDS) may take: well under a
+#: second here, so this is only ever reached by a call that does not return.
+TEARDOWN_S = 20.0
+
+
+def exit_if_stuck(seconds: float = TEARDOWN_S) -> None:
+    """Still running ``seconds`` from now: print every thread's stack to stderr and exit 1.
+
+    faulthandler's watchdog is a thread of its own that needs no GIL, so it fires even when
+    the stuck call is C code holding it. :func:`cancel_exit_if_stuck` disarms it."""
+    stream = sys.__stderr__
+    if stream is None:
+        return
+    try:
+        faulthandler.dump_traceback_later(seconds, exit=True, file=stream)
+    except (OSError, ValueError, RuntimeError):  # no usable file descriptor behind it
+        pass
+
+
+def cancel_exit_if_stuck() -> None:
+    faulthandler.cancel_dump_traceback_later()
 
 
 def restore(saved: dict) -> None:

@@ -130,9 +130,11 @@ def _check(name: str, value: Any, schema: Schema, typos: bool, where: str) -> No
         raise ParameterError(f"{where}{e}") from None
 
 
-def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
+def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
+             teardown_s: float = signals.TEARDOWN_S) -> int:
     """``main()`` of a node executable. Exit status: 0, or the node's ``exit_code`` when it
-    has one (the plant: 1 for a flight that did not complete); 2 for bad parameters."""
+    has one (the plant: 1 for a flight that did not complete); 2 for bad parameters; 1, with
+    every thread's stack on stderr, when tearing down takes over ``teardown_s``."""
     environment.configure()
     args = list(sys.argv if args is None else args)
     prog = os.path.basename(args[0])
@@ -152,7 +154,7 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) ->
         print(f"{prog}: error: cannot start: {str(e).strip().splitlines()[0]}", file=sys.stderr)
         return 2
     saved = signals.install(keep=True)
-    node = None
+    node = ex = None
     try:
         try:
             node = factory()
@@ -164,10 +166,25 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) ->
         ex = make_executor()
         ex.add_node(node)
         spin_until(ex, lambda: bool(getattr(node, "finished", None) and node.finished.done()))
-        ex.shutdown()
         return int(getattr(node, "exit_code", 0))
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        _teardown(node, ex, teardown_s)
         signals.restore(saved)
+
+
+def _teardown(node: Node | None, ex, teardown_s: float) -> None:
+    """Close what the node writes (the recorder's bag), however long that takes; then the
+    executor, the node and rclpy, each of which waits on DDS, under :func:`signals.exit_if_stuck`."""
+    try:
+        if node is not None and hasattr(node, "close"):
+            node.close()
+    finally:
+        signals.exit_if_stuck(teardown_s)
+        try:
+            if ex is not None:
+                ex.shutdown()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            signals.cancel_exit_if_stuck()

@@ -334,6 +334,49 @@ def test_sigint_to_the_node_executables_prints_no_fatal_and_no_traceback(tmp_pat
         assert kids.procs[name].returncode == 0, (name, log[-1000:])
 
 
+STUCK_NODE = """
+import sys, threading
+import rclpy
+from rclpy.node import Node
+from rclpy.task import Future
+from hfv_plant.ros import spin
+
+class Stuck(Node):
+    \"\"\"a node whose teardown never returns\"\"\"
+    def __init__(self):
+        super().__init__("stuck_" + sys.argv[1])
+        self.finished = Future()
+        self.finished.set_result(None)  # done at once: straight to the teardown
+
+    def close(self):  # what a node writes (the recorder's bag) is closed outside the watchdog
+        print("closed", flush=True)
+
+    def destroy_node(self):
+        if sys.argv[1] == "stuck":
+            threading.Event().wait()  # a call that never returns
+        return super().destroy_node()
+
+sys.exit(spin.run_node(Stuck, ["stuck"], teardown_s=float(sys.argv[2])))
+"""
+
+
+@pytest.mark.parametrize("how", ["stuck", "fine"])
+def test_a_node_whose_teardown_never_returns_exits_1_with_its_stacks(ros_domain, how):
+    """run_node's teardown runs under faulthandler's watchdog: stuck for teardown_s, the
+    process prints every thread's stack and exits 1 (so a Ctrl-C always ends a node); a
+    teardown that returns disarms it and exits 0."""
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", STUCK_NODE, how, "2.0"], capture_output=True, text=True, timeout=60)
+    took = time.monotonic() - t0
+    assert r.stdout.splitlines()[:1] == ["closed"], r.stdout
+    if how == "stuck":
+        assert r.returncode == 1, r.stderr[-2000:]
+        assert "Timeout (0:00:02)!" in r.stderr and "in destroy_node" in r.stderr and "in _teardown" in r.stderr
+        assert took < 30, took
+    else:
+        assert r.returncode == 0 and "Timeout" not in r.stderr, r.stderr[-2000:]
+
+
 def test_bad_input_exits_2(tmp_path):
     existing = tmp_path / "bag"
     existing.mkdir()
