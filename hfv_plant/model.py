@@ -5,7 +5,6 @@ input ``u = delta_e`` (rad). Everything here is pure numpy.
 """
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
@@ -173,27 +172,12 @@ def outputs(x: np.ndarray, u: np.ndarray, d: np.ndarray, a: np.ndarray, b: np.nd
     return out.reshape(shape + (7,))
 
 
-#: How many doubles :func:`seed_doubles` draws: the inertia's ``r`` and a Monte Carlo run's
-#: eight other draws (hfv_control.sim.montecarlo).
-SEED_DOUBLES = 9
-
-
-@functools.lru_cache(maxsize=4096)
-def seed_doubles(seed: int) -> tuple[float, ...]:
-    """The first :data:`SEED_DOUBLES` doubles of ``numpy.random.default_rng(seed)``.
-
-    Cached: a campaign's run draws its parameters and its plant's inertia from the same
-    seed, and seeding a generator (about 45 us) was a fifth of a run's set-up.
-    """
-    return tuple(np.random.default_rng(seed).random(SEED_DOUBLES).tolist())
-
-
 def inertia_draw(iy0: float, delta_iy: float, seed: int) -> float:
     """``Iy = Iy0 (1 + dIy (2r - 1))`` with ``r ~ U(0,1)`` drawn from ``seed``.
 
     ``r`` is the first double of ``numpy.random.default_rng(seed)``.
     """
-    r = seed_doubles(seed)[0]
+    r = np.random.default_rng(seed).random()
     return iy0 * (1.0 + delta_iy * (2.0 * r - 1.0))
 
 

@@ -52,7 +52,6 @@ from typing import Any, Callable, Iterable, Iterator, Mapping
 import numpy as np
 from tqdm import tqdm
 
-from hfv_plant.model import seed_doubles
 from hfv_plant.schema import ParameterError, parse_assignment
 
 from hfv_control.sim.offline import ACTUATOR_KEYS
@@ -248,14 +247,18 @@ class Campaign:
     def overrides(self, i: int) -> dict[str, Any]:
         """Run ``i``'s per-run parameters (the same for every law)."""
         base = self._base[self.laws[0]]
-        # the seed's stream: r (the inertia: hfv_plant.model.inertia_draw), then this run's draws
-        _, u_mu, *u_phi, u_s, u_n, u_w, u_e = seed_doubles(self.draw_seed(i))
+        rng = np.random.default_rng(self.draw_seed(i))
+        rng.random()  # r of the inertia draw: hfv_plant.model.inertia_draw redraws it from the seed
+        u_mu = rng.random()
+        u_phi = rng.random(3)
+        u_s = rng.random()
+        u_n, u_w, u_e = (float(v) for v in rng.random(3))
         o: dict[str, Any] = {"seed": self.draw_seed(i) if "delta_iy" in self.vary else self.seed}
         if "delta_mu_deg" in self.vary:
             m = abs(base["delta_mu_deg"])
             o["delta_mu_deg"] = m * (2.0 * u_mu - 1.0)
         if "disturbance_phase" in self.vary:
-            o["disturbance.phase_rad"] = tuple(2.0 * math.pi * v for v in u_phi)
+            o["disturbance.phase_rad"] = tuple(float(v) for v in 2.0 * math.pi * u_phi)
         if "disturbance_scale" in self.vary:
             o["disturbance_scale"] = base["disturbance_scale"] * u_s
         if "elevator_delay_steps" in self.vary:

@@ -8,8 +8,8 @@ import pytest
 from hfv_control.sim.scenarios import run_parameters
 from hfv_control.core.specs import SCHEMA
 from hfv_plant.plant import BatchPlant, build_plant
-from hfv_plant.model import (SEED_DOUBLES, Plant, aero_from_params, derivatives, inertia_draw, output_matrices, outputs,
-                             seed_doubles, state_matrices, vehicle_from_params)
+from hfv_plant.model import (Plant, aero_from_params, derivatives, inertia_draw, output_matrices, outputs,
+                             state_matrices, vehicle_from_params)
 from spec_reference import spec_ab, spec_derivatives
 
 DEFAULTS = SCHEMA.defaults()
@@ -162,17 +162,6 @@ def test_inertia_draw_formula_and_bounds():
     assert inertia_draw(iy0, diy, 5) == inertia_draw(iy0, diy, 5)  # deterministic
     for seed in (0, 1, 123456789):
         assert inertia_draw(iy0, 0.0, seed) == iy0
-
-
-def test_seed_doubles_are_the_seeds_stream_drawn_one_by_one():
-    """The cached draws are default_rng(seed)'s doubles, in order, whatever was asked before."""
-    for seed in (0, 7, 2 ** 63 - 1):
-        rng = np.random.default_rng(seed)
-        expected = [rng.random() for _ in range(SEED_DOUBLES)]
-        seed_doubles.cache_clear()
-        assert seed_doubles(seed) == tuple(expected)
-        assert seed_doubles(seed + 1 if seed < 2 ** 63 - 1 else 0) != tuple(expected)
-        assert seed_doubles(seed) == tuple(expected)  # from the cache, the same
 
 
 def test_a_batch_shares_the_nominal_model_only_between_equal_airframes():
