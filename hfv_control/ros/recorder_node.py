@@ -124,9 +124,9 @@ class Recorder(ParamNode):
 
     def close(self) -> None:
         if self.writer is not None:
-            self.writer.close()
-            self.get_logger().info(f"bag closed: {self.bag_dir} ({self.writer.count} messages)")
-            self.writer = None
+            writer, self.writer = self.writer, None  # closed once, even if closing fails
+            writer.close()
+            self.get_logger().info(f"bag closed: {self.bag_dir} ({writer.count} messages)")
 
     def destroy_node(self):
         self.close()

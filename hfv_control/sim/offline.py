@@ -71,7 +71,9 @@ def check_batch(ps: Sequence[Mapping[str, Any]]) -> None:
         raise ValueError("simulate_batch needs at least one run")
     first = ps[0]
     shared = [k for k in first if k not in PER_RUN_KEYS]
-    values = operator.itemgetter(*shared)  # one tuple comparison a run; the names only for an error
+    # one tuple comparison a run, the names only for the error (a tuple compares its items by
+    # identity first: the very same NaN object is equal to itself there)
+    values = operator.itemgetter(*shared) if shared else (lambda p: ())
     first_values = values(first)
     for i, p in enumerate(ps[1:], 1):
         if p.keys() != first.keys():

@@ -8,8 +8,8 @@ Initialise rclpy with ``signal_handler_options=SignalHandlerOptions.NO`` (:func:
 
 SIGUSR1 prints the Python stack of every thread to stderr and the process goes on
 (``kill -USR1 <pid>``, :mod:`faulthandler`): what a process that does not stop is doing.
-A node's teardown runs under :func:`exit_if_stuck`: stuck for :data:`TEARDOWN_S`, the
-process prints the same stacks and exits 1, so a Ctrl-C always ends it.
+A node's teardown (after its spin loop has ended) runs under :func:`exit_if_stuck`: stuck
+there for :data:`TEARDOWN_S`, the process prints the same stacks and exits 1.
 """
 from __future__ import annotations
 

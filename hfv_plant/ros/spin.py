@@ -7,6 +7,7 @@ destroyed and rclpy shut down, in that order, so nothing runs on a dead context.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
@@ -168,23 +169,22 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
         spin_until(ex, lambda: bool(getattr(node, "finished", None) and node.finished.done()))
         return int(getattr(node, "exit_code", 0))
     finally:
-        _teardown(node, ex, teardown_s)
-        signals.restore(saved)
+        _teardown(node, ex, teardown_s, saved)
 
 
-def _teardown(node: Node | None, ex, teardown_s: float) -> None:
-    """Close what the node writes (the recorder's bag), however long that takes; then the
-    executor, the node and rclpy, each of which waits on DDS, under :func:`signals.exit_if_stuck`."""
-    try:
+def _teardown(node: Node | None, ex, teardown_s: float, saved: dict) -> None:
+    """Close what the node writes (the recorder's bag), however long that takes; then shut down
+    the executor, destroy the node and shut rclpy down, each of which waits on DDS, under
+    :func:`signals.exit_if_stuck`; then give the signal handlers back. Each step runs whatever
+    the ones before it raised (the first error is raised at the end)."""
+    with contextlib.ExitStack() as steps:  # callbacks run last-in first-out: read from the bottom up
+        steps.callback(signals.restore, saved)
+        steps.callback(signals.cancel_exit_if_stuck)
+        steps.callback(rclpy.try_shutdown)
+        if node is not None:
+            steps.callback(node.destroy_node)
+        if ex is not None:
+            steps.callback(ex.shutdown)
+        steps.callback(signals.exit_if_stuck, teardown_s)
         if node is not None and hasattr(node, "close"):
-            node.close()
-    finally:
-        signals.exit_if_stuck(teardown_s)
-        try:
-            if ex is not None:
-                ex.shutdown()
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-        finally:
-            signals.cancel_exit_if_stuck()
+            steps.callback(node.close)

@@ -331,12 +331,13 @@ def test_sigint_to_the_node_executables_prints_no_fatal_and_no_traceback(tmp_pat
     for name in kids.procs:
         log = (tmp_path / f"{name}.log").read_text()
         assert "FATAL" not in log and "Traceback" not in log and "context is invalid" not in log, (name, log[-2000:])
-        assert kids.procs[name].returncode == 0, (name, log[-1000:])
+        # a node stuck in its teardown exits 1 after 20 s with every thread's stack (signals.exit_if_stuck)
+        stuck = log.find("Timeout (")
+        assert kids.procs[name].returncode == 0, (name, log[stuck:] if stuck >= 0 else log[-1000:])
 
 
 STUCK_NODE = """
-import sys, threading
-import rclpy
+import sys, threading, time
 from rclpy.node import Node
 from rclpy.task import Future
 from hfv_plant.ros import spin
@@ -356,15 +357,17 @@ class Stuck(Node):
             threading.Event().wait()  # a call that never returns
         return super().destroy_node()
 
-sys.exit(spin.run_node(Stuck, ["stuck"], teardown_s=float(sys.argv[2])))
+rc = spin.run_node(Stuck, ["stuck"], teardown_s=float(sys.argv[2]))
+time.sleep(2.0 * float(sys.argv[2]))  # the watchdog was disarmed: nothing fires after run_node
+sys.exit(rc)
 """
 
 
 @pytest.mark.parametrize("how", ["stuck", "fine"])
-def test_a_node_whose_teardown_never_returns_exits_1_with_its_stacks(ros_domain, how):
+def test_a_stuck_teardown_exits_1_with_its_stacks_and_a_finished_one_disarms_the_watchdog(ros_domain, how):
     """run_node's teardown runs under faulthandler's watchdog: stuck for teardown_s, the
-    process prints every thread's stack and exits 1 (so a Ctrl-C always ends a node); a
-    teardown that returns disarms it and exits 0."""
+    process prints every thread's stack and exits 1; a teardown that returns disarms it (the
+    process lives on past teardown_s and exits 0)."""
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-c", STUCK_NODE, how, "2.0"], capture_output=True, text=True, timeout=60)
     took = time.monotonic() - t0
