@@ -23,6 +23,7 @@ import argparse
 import math
 import os
 import resource
+import statistics
 import sys
 import time
 
@@ -138,14 +139,21 @@ def main(argv=None) -> int:
     campaign(20, 0.05, cores)
 
     print(f"paper_harsh, hybrid, {dur:g} s flights at 1 kHz, varying {', '.join(VARY)}; {cores} cores")
-    t1 = campaign(1000, dur, 1)
-    tn = campaign(1000, dur, cores)
-    print(f"{'1000 runs, 1 worker':<40} {t1:8.2f} s  {1000 * (20001 if not args.quick else 2001) / t1 / 1e6:6.2f} M run-steps/s")
-    print(f"{f'1000 runs, {cores} workers (threads)':<40} {tn:8.2f} s  "
-          f"{1000 * (20001 if not args.quick else 2001) / tn / 1e6:6.2f} M run-steps/s")
+    # three rounds, 1 worker then all, back to back: the machine's load moves single runs by 40 %,
+    # and a round's ratio is taken over runs a few seconds apart
+    rounds = [(campaign(1000, dur, 1), campaign(1000, dur, cores)) for _ in range(3)]
+    t1 = statistics.median(a for a, _ in rounds)
+    tn = statistics.median(b for _, b in rounds)
+    speedup = statistics.median(a / b for a, b in rounds)
+    steps1k = 1000 * (20001 if not args.quick else 2001)
+    print(f"{'1000 runs, 1 worker':<40} {t1:8.2f} s  {steps1k / t1 / 1e6:6.2f} M run-steps/s"
+          f"  (median of 3: {', '.join(f'{a:.2f}' for a, _ in rounds)})")
+    print(f"{f'1000 runs, {cores} workers (threads)':<40} {tn:8.2f} s  {steps1k / tn / 1e6:6.2f} M run-steps/s"
+          f"  (median of 3: {', '.join(f'{b:.2f}' for _, b in rounds)})")
     if not args.quick:
         print(f"goal: 1000 runs x 20 s <= 1.5 s on 2 cores: {tn:.2f} s ({'met' if tn <= 1.5 else 'not met'})")
-    print(f"goal: parallel speed-up >= 1.8x: {t1 / tn:.2f}x ({'met' if t1 / tn >= 1.8 else 'not met'})")
+    print(f"goal: parallel speed-up >= 1.8x: {speedup:.2f}x, the median of the rounds' "
+          f"{', '.join(f'{a / b:.2f}' for a, b in rounds)} ({'met' if speedup >= 1.8 else 'not met'})")
     # the same campaign with one-step flights: what is not the compiled flight (drawing each run's
     # parameters, validating them, building its plant and configurations) runs in Python on one core
     setup = min(campaign(1000, 0.001, cores) for _ in range(3))
@@ -154,7 +162,7 @@ def main(argv=None) -> int:
     # three tanh) are what the arithmetic cannot do without; the same campaign without them.
     no_sin = campaign(1000, dur, cores, sets=("disturbance_scale=0",))
     no_libm = campaign(1000, dur, cores, sets=("disturbance_scale=0", "observer.switching=sign"))
-    steps = 1000 * (20001 if not args.quick else 2001)
+    steps = steps1k
     print(f"{'1000 runs without the sines':<40} {no_sin:8.2f} s  (the 3 sines: {(tn - no_sin) / steps * cores * 1e9:.0f} ns"
           f" of a run-step's {tn / steps * cores * 1e9:.0f} ns per core)")
     print(f"{'... and with sign for tanh':<40} {no_libm:8.2f} s  (the 3 tanh: {(no_sin - no_libm) / steps * cores * 1e9:.0f} ns;"
