@@ -145,10 +145,10 @@ def main(argv=None) -> int:
     t1 = statistics.median(a for a, _ in rounds)
     tn = statistics.median(b for _, b in rounds)
     speedup = statistics.median(a / b for a, b in rounds)
-    steps1k = 1000 * (20001 if not args.quick else 2001)
-    print(f"{'1000 runs, 1 worker':<40} {t1:8.2f} s  {steps1k / t1 / 1e6:6.2f} M run-steps/s"
+    steps = 1000 * (20001 if not args.quick else 2001)
+    print(f"{'1000 runs, 1 worker':<40} {t1:8.2f} s  {steps / t1 / 1e6:6.2f} M run-steps/s"
           f"  (median of 3: {', '.join(f'{a:.2f}' for a, _ in rounds)})")
-    print(f"{f'1000 runs, {cores} workers (threads)':<40} {tn:8.2f} s  {steps1k / tn / 1e6:6.2f} M run-steps/s"
+    print(f"{f'1000 runs, {cores} workers (threads)':<40} {tn:8.2f} s  {steps / tn / 1e6:6.2f} M run-steps/s"
           f"  (median of 3: {', '.join(f'{b:.2f}' for _, b in rounds)})")
     if not args.quick:
         print(f"goal: 1000 runs x 20 s <= 1.5 s on 2 cores: {tn:.2f} s ({'met' if tn <= 1.5 else 'not met'})")
@@ -162,7 +162,6 @@ def main(argv=None) -> int:
     # three tanh) are what the arithmetic cannot do without; the same campaign without them.
     no_sin = campaign(1000, dur, cores, sets=("disturbance_scale=0",))
     no_libm = campaign(1000, dur, cores, sets=("disturbance_scale=0", "observer.switching=sign"))
-    steps = steps1k
     print(f"{'1000 runs without the sines':<40} {no_sin:8.2f} s  (the 3 sines: {(tn - no_sin) / steps * cores * 1e9:.0f} ns"
           f" of a run-step's {tn / steps * cores * 1e9:.0f} ns per core)")
     print(f"{'... and with sign for tanh':<40} {no_libm:8.2f} s  (the 3 tanh: {(no_sin - no_libm) / steps * cores * 1e9:.0f} ns;"

@@ -61,22 +61,25 @@ def as_cfg(values):
 
 
 def actuator_state_size(cfg) -> int:
-    """The length of an actuator's state for its configuration ``cfg``."""
-    return int(K.S_FIFO) + int(cfg[K.A_DELAY])
+    """The length of an actuator's state for its configuration ``cfg`` (the longest, for a
+    stack of them (N, A_SIZE))."""
+    delay = np.asarray(cfg)[..., K.A_DELAY].astype(np.int64)
+    return int(K.S_FIFO) + int(delay.max())
 
 
 def sensor_state_size(cfg) -> int:
-    """The length of the sensors' state for their configuration ``cfg``."""
-    return int(K.N_HIST) + 3 * (int(cfg[K.N_DELAY]) + 1) + int(cfg[K.N_QDELAY]) + 1
+    """The length of the sensors' state for their configuration ``cfg`` (the longest, for a
+    stack of them (N, N_SIZE))."""
+    c = np.asarray(cfg)
+    lines = 3 * (c[..., K.N_DELAY].astype(np.int64) + 1) + c[..., K.N_QDELAY].astype(np.int64)
+    return int(K.N_HIST) + int(lines.max()) + 1
 
 
 def work_size(acfgs, model_cfg, scfgs) -> int:
-    """The scratch a run of :func:`hfv_kernels.step.fly_one` needs, for the largest of a batch's
+    """The scratch a run of :func:`hfv_kernels.step.fly_one` needs, for the longest of a batch's
     actuators ``acfgs`` (N, A_SIZE) and sensors ``scfgs`` (N, N_SIZE)."""
-    acfgs, scfgs = np.atleast_2d(acfgs), np.atleast_2d(scfgs)
-    longest_sensors = scfgs[np.argmax(3 * scfgs[:, K.N_DELAY] + scfgs[:, K.N_QDELAY])]
-    return (int(K.W_FIXED) + actuator_state_size(acfgs[np.argmax(acfgs[:, K.A_DELAY])])
-            + actuator_state_size(model_cfg) + sensor_state_size(longest_sensors))
+    return (int(K.W_FIXED) + actuator_state_size(acfgs) + actuator_state_size(model_cfg)
+            + sensor_state_size(scfgs))
 
 
 _HELPERS = {"as_cfg": as_cfg, "actuator_state_size": actuator_state_size, "sensor_state_size": sensor_state_size,

@@ -50,16 +50,22 @@ def launch(module: str, attr: str = "main") -> int:
     return target()
 
 
-def _stacks_on_sigusr1() -> None:
-    """SIGUSR1: every thread's stack to the process's stderr (its file descriptor, where a node's
-    log goes; none when there is none, e.g. a GUI interpreter)."""
-    stream = sys.__stderr__
-    if not hasattr(signal, "SIGUSR1") or stream is None:
+def _to_stderr(arm, *args, **kwargs) -> None:
+    """``arm(*args, file=<the process's own stderr>, **kwargs)``, a faulthandler call: its file
+    descriptor is where a node's log goes. Nothing when there is none (a GUI interpreter, or
+    no usable file descriptor behind it)."""
+    if sys.__stderr__ is None:
         return
     try:
-        faulthandler.register(signal.SIGUSR1, file=stream, all_threads=True)
-    except (OSError, ValueError, RuntimeError):  # no usable file descriptor behind it
+        arm(*args, file=sys.__stderr__, **kwargs)
+    except (OSError, ValueError, RuntimeError):
         pass
+
+
+def _stacks_on_sigusr1() -> None:
+    """SIGUSR1: every thread's stack to the process's stderr."""
+    if hasattr(signal, "SIGUSR1"):
+        _to_stderr(faulthandler.register, signal.SIGUSR1, all_threads=True)
 
 
 #: How long a node's teardown (executor, node, rclpy: each waits on DDS) may take: well under a
@@ -72,13 +78,7 @@ def exit_if_stuck(seconds: float = TEARDOWN_S) -> None:
 
     faulthandler's watchdog is a thread of its own that needs no GIL, so it fires even when
     the stuck call is C code holding it. :func:`cancel_exit_if_stuck` disarms it."""
-    stream = sys.__stderr__
-    if stream is None:
-        return
-    try:
-        faulthandler.dump_traceback_later(seconds, exit=True, file=stream)
-    except (OSError, ValueError, RuntimeError):  # no usable file descriptor behind it
-        pass
+    _to_stderr(faulthandler.dump_traceback_later, seconds, exit=True)
 
 
 def cancel_exit_if_stuck() -> None:

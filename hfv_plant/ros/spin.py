@@ -176,7 +176,7 @@ def _teardown(node: Node | None, ex, teardown_s: float, saved: dict) -> None:
     """Close what the node writes (the recorder's bag), however long that takes; then shut down
     the executor, destroy the node and shut rclpy down, each of which waits on DDS, under
     :func:`signals.exit_if_stuck`; then give the signal handlers back. Each step runs whatever
-    the ones before it raised (the first error is raised at the end)."""
+    the ones before it raised; an error is raised at the end, any earlier one as its context."""
     with contextlib.ExitStack() as steps:  # callbacks run last-in first-out: read from the bottom up
         steps.callback(signals.restore, saved)
         steps.callback(signals.cancel_exit_if_stuck)
