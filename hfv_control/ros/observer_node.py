@@ -57,7 +57,7 @@ class LockstepSteps:
         self.cmds[ns] = u
         self.pump()
 
-    def outputs(self, ns: int, flown: float) -> None:
+    def outputs(self, ns: int, flown: float | None) -> None:
         """Lockstep models the elevator from the commands, as offline does (hfv_control.core.laws.Law)."""
 
     def pump(self) -> None:
@@ -82,28 +82,55 @@ class LockstepSteps:
 
 class RealtimeSteps:
     """Realtime: on each state, integrate z with the elevator flown over the last period, then
-    estimate. Flown: the plant's report on hfv/outputs stamped with that state (the outputs
-    come just before their state) when the law assumes the plant's actuator
-    (``model.actuator: plant``), else the latest command through the actuator model."""
+    estimate. Flown: the plant's report on hfv/outputs stamped with that state when the law
+    assumes the plant's actuator (``model.actuator: plant``), else the latest command through
+    the actuator model.
+
+    The plant sends a step's outputs just before its state, but they are two topics, and a loaded
+    machine delivers them in either order. So once this plant's reports have been seen (since
+    the start or the join), a state whose report has not come yet waits for it: until the report
+    (then the step is taken with it), a malformed one, or the next state (then the step is taken
+    with the model, counted as ``modelled_elevator``). Taking the step with the model at once
+    was wrong whenever the plant did not fly the command (a rejected command held, a late one):
+    seen as a saturated estimate, |dhat - d| of 2 in the q channel for the rest of a flight."""
 
     def __init__(self, node: "ObserverNode"):
         self.node = node
-        self.report: tuple[int, float] | None = None  # (stamp of the outputs, elevator flown before it)
+        #: (stamp of the outputs, elevator flown before it; None: the report was unusable)
+        self.report: tuple[int, float | None] | None = None
+        self.waiting: tuple[int, np.ndarray] | None = None  # a state whose report has not come
+        self.reported = False  # this plant's reports seen since the (re)start
 
     def restart(self, ns: int) -> None:
-        self.report = None
+        self.report = self.waiting = None
+        self.reported = False
 
     def state(self, ns: int, x: np.ndarray) -> None:
         node = self.node
         if not np.all(np.isfinite(x)):
             node.diag.count("rejected_states", f"rejected non-finite state stamped {ns * 1e-9:.6f} s")
             return
+        if self.waiting is not None:  # its report did not come before this state
+            self.step(*self.waiting, modelled=True)
+        if ns != node.start_ns and self.reported and (self.report is None or self.report[0] != ns):
+            self.waiting = (ns, x)
+            return
+        self.step(ns, x)
+
+    def step(self, ns: int, x: np.ndarray, *, modelled: bool = False) -> None:
+        node = self.node
+        self.waiting = None
         if ns != node.start_ns:
             node.swap_pending()
-            if self.report is not None and self.report[0] == ns:
-                node.u_flown = np.array([self.report[1]])
+            report = self.report[1] if self.report is not None and self.report[0] == ns else None
+            if report is not None:
+                node.u_flown = np.array([report])
                 flown = node.u_flown
             else:
+                if modelled:
+                    node.diag.count("modelled_elevator", f"no hfv/outputs for the state stamped {ns * 1e-9:.6f} s"
+                                    " before the next state: its elevator modelled from the command",
+                                    log_every=1000)
                 flown = node.fly(node.u_latest)
             node.obs.update(node.x_cur, flown)
         node.estimate(ns, x)
@@ -111,9 +138,14 @@ class RealtimeSteps:
     def command(self, ns: int, u: float) -> None:
         """The latest command is kept by the node (for the model when no report comes)."""
 
-    def outputs(self, ns: int, flown: float) -> None:
-        if self.node.p["model.actuator"] == "plant":
-            self.report = (ns, flown)
+    def outputs(self, ns: int, flown: float | None) -> None:
+        """The plant's report stamped ``ns`` (``flown`` None: it came malformed)."""
+        if self.node.p["model.actuator"] != "plant":
+            return
+        self.report = (ns, flown)
+        self.reported = True
+        if self.waiting is not None and self.waiting[0] <= ns:
+            self.step(*self.waiting, modelled=self.waiting[0] != ns)
 
 
 class ObserverNode(ParamNode):
@@ -209,6 +241,7 @@ class ObserverNode(ParamNode):
         if len(data) != len(T.OUTPUTS) or not all(map(math.isfinite, data)):
             self.diag.count("rejected_outputs", f"rejected outputs {list(data)!r}: need {len(T.OUTPUTS)} finite"
                             " values; modelling the elevator from the commands")
+            self.steps.outputs(ns, None)
             return
         self.steps.outputs(ns, data[APPLIED])
 

@@ -108,3 +108,73 @@ def test_realtime_observer_integrates_the_reported_elevator_and_counts_malformed
         np.testing.assert_array_equal(node.dhat, ref.estimate(np.array([x2])))
     finally:
         node.destroy_node()
+
+
+def test_realtime_observer_takes_each_step_with_its_report_whichever_topic_comes_first(ros_context):
+    """The plant sends a step's outputs just before its state, but a loaded machine delivers the
+    two topics in either order. A state that comes before its report waits for it (the estimate
+    then equals the outputs-first one, bit for bit); a report that never comes is replaced by the
+    model at the next state, counted as ``modelled_elevator``. Checked against the core's observer
+    fed the reported elevators. (Before: the state that came first was taken with the command
+    through the model; with the plant holding a rejected command, a restarted observer's q
+    estimate sat at -phi for the rest of a realtime flight.)"""
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import serialize_message
+
+    from hfv_control.ros import observer_node
+    from hfv_control.core.laws import observer_from_params
+    from hfv_control.ros.runner import node_parameters
+    from hfv_plant.model import OUTPUT_LABELS, nominal_model
+
+    p = harsh(1.0, mode="realtime")
+    h = period_ns(p["control_rate_hz"])
+    node = observer_node.ObserverNode(context=ros_context, enable_rosout=False,
+                                      parameter_overrides=node_parameters(observer_node.SPECS, p))
+    ref = observer_from_params(p, *nominal_model(p))
+    try:
+        def outputs(ns, flown):
+            m = JointState(position=[0.0] * len(OUTPUT_LABELS) + [flown, 0.0])
+            set_stamp(m.header.stamp, ns)
+            node.on_outputs(serialize_message(m))
+
+        def state(ns, x):
+            m = Vector3Stamped()
+            set_stamp(m.header.stamp, ns)
+            m.vector.x, m.vector.y, m.vector.z = x
+            node.on_state(serialize_message(m))
+
+        xs = [np.array([[0.01 + 1e-3 * k, 2e-3 * k, 0.02 + 1e-3 * k * k]]) for k in range(5)]
+        flown = [None, 0.004, -0.003, 0.002, 0.001]  # what the plant reports it flew before state k
+        node.u_latest = 0.5  # the latest command: not what the plant flew (held, say)
+        published = []
+        node.pub.send = lambda ns, v: published.append((ns, list(v)))
+        state(0, xs[0][0])
+        ref.reset(xs[0])
+        want = [ref.estimate(xs[0])[0].tolist()]
+        outputs(h, flown[1])  # outputs first: the step at once
+        state(h, xs[1][0])
+        ref.update(xs[0], np.array([flown[1]]))
+        want.append(ref.estimate(xs[1])[0].tolist())
+        assert published == [(0, want[0]), (h, want[1])]
+        state(2 * h, xs[2][0])  # the state first: it waits for its report ...
+        assert len(published) == 2
+        outputs(2 * h, flown[2])  # ... and is taken with it
+        ref.update(xs[1], np.array([flown[2]]))
+        want.append(ref.estimate(xs[2])[0].tolist())
+        assert published[2] == (2 * h, want[2])
+        state(3 * h, xs[3][0])  # its report is lost: the next state takes it with the model
+        assert len(published) == 3
+        state(4 * h, xs[4][0])
+        assert "modelled_elevator" in node.diag.counts and node.diag.counts["modelled_elevator"] == 1
+        model = observer_node.actuator_model(p, h)
+        model.reset(at=0.5)
+        ref.update(xs[2], model.fly(np.array([0.5])))
+        want.append(ref.estimate(xs[3])[0].tolist())
+        assert published[3] == (3 * h, want[3])
+        assert len(published) == 4  # state 4 waits for its own report
+        outputs(4 * h, flown[4])
+        ref.update(xs[3], np.array([flown[4]]))
+        assert published[4] == (4 * h, ref.estimate(xs[4])[0].tolist())
+        assert want[2] != want[1] and published[3][1] != published[4][1]  # the estimates moved
+    finally:
+        node.destroy_node()
