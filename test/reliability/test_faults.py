@@ -117,11 +117,7 @@ def test_signal_to_a_multiprocess_runner_stops_every_child_and_closes_the_bag(tm
 
 
 @pytest.mark.parametrize("name", [
-    "controller",
-    pytest.param("observer", marks=pytest.mark.xfail(
-        strict=False, reason="known: on a loaded 2-core machine the restarted observer (2-6 s to rejoin) sometimes"
-        " comes back with a saturated estimate (|s| >> eps) that does not recover within the flight (docs/reliability.md)")),
-    "disturbance_injector"])
+    "controller", "observer", "disturbance_injector"])
 def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     """Kill a node mid-flight (SIGKILL) and start it again: the plant (realtime) flew on and takes it back.
 
@@ -133,12 +129,15 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     command diverges (offline too: README, "A restarted node"). The controller case
     therefore flies the stable airframe without the disturbance, and restarts the
     controller with a new command (5 deg): only a controller that is flying again
-    gets theta there, a frozen elevator keeps it at 3.27 deg. It flies indi_observer,
-    not hybrid: a stable airframe does not make a stable loop, and hybrid's delay
-    margin (6.8 ms at 1 kHz, docs/scorecard.md) is about one 200 Hz period, which realtime's
-    latency on a starved machine exceeds. A CI run's restarted hybrid controller
-    departed so (|theta - theta_c| 3732 deg over the last second, elevator unlimited);
-    indi_observer's margin is about 90 ms.
+    gets theta there, a frozen elevator keeps it at 3.27 deg.
+
+    Every case flies indi_observer, not hybrid: a stable airframe does not make a stable
+    loop. Hybrid's delay margin (6.8 ms at 1 kHz, docs/scorecard.md) is about one 200 Hz
+    period, which realtime's latency on a starved machine exceeds: a CI run's restarted
+    hybrid controller departed (|theta - theta_c| 3732 deg over the last second, elevator
+    unlimited), and with the observer killed, hybrid's fallback (no estimate) drove its
+    commands past +-pi/2 within 0.3 s in 3 of 3 runs with two CPU hogs (the plant held
+    the last good one; theta ran away at 56 rad/s). indi_observer's margin is about 90 ms.
     """
     rate = 200.0
     sets = {"duration_s": 20.0, "mode": "realtime", "control_rate_hz": rate, "step_timeout_s": 0.5,
@@ -148,14 +147,11 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
         sets.update({"aero.cm_a": -run_parameters("paper_harsh")["aero.cm_a"], "disturbance.enabled": False})
         restart_with = {"theta_c_deg": 5.0}
     else:
-        # the observer: 2-6 s without it on the unstable airframe, the adaptive fallback with realtime's
-        # latency, then the observer's restart transient, can depart. The injector: hybrid's delay margin
-        # is a few ms (docs/scorecard.md), and even indi_observer (about 90 ms) departed on the unstable
-        # airframe in a CI run whose machine was starved (|x| 2.3e37). The mirror airframe cannot depart;
-        # a rejoin is what is under test here, the laws' robustness is docs/scorecard.md's
+        # 2-6 s without the observer (or the disturbance) on the unstable airframe can depart: even
+        # indi_observer did so in a CI run whose machine was starved (|x| 2.3e37). On the mirror
+        # airframe it holds; a rejoin is what is under test here, the laws' robustness is docs/scorecard.md's
         sets.update({"aero.cm_a": -run_parameters("paper_harsh")["aero.cm_a"]})
-    law = "hybrid" if name == "observer" else "indi_observer"  # the observer case: hybrid falls back to adaptive
-    p = run_parameters("paper_harsh", law=law, sets=sets)
+    p = run_parameters("paper_harsh", law="indi_observer", sets=sets)
     theta_c = (restart_with or p)["theta_c_deg"]
     k_kill = int(3.0 * rate)  # settled by then (ts ~2.4 s)
     k_restart = k_kill + int(0.7 * rate)  # after step_timeout_s: the plant must have noticed
@@ -224,13 +220,34 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     else:
         assert run.missing_commands == 0  # the controller flew on, without the estimate
         ctl_log = (logs / "controller.log").read_text()
-        assert "falling back to law 'hybrid' without the observer" in ctl_log
+        assert "falling back to law 'indi_observer' without the observer" in ctl_log
         assert "uses the observer again" in ctl_log
-        # the restarted observer's estimate is back, and as good as the first one's was before it died
-        # (dhat estimates the lumped disturbance, inertia error included, so it is not d itself)
-        err_before = np.abs(run.dhat - run.d)[int(1.5 * rate):k_kill - 1].max(axis=0)
-        err_tail = np.abs(run.dhat - run.d)[n - last_s:].max(axis=0)
-        assert np.all(err_tail < 2.0 * err_before), (err_tail, err_before)
+        # The restarted observer computes the observer's estimate again: what the core's observer
+        # gives on this flight's record (the measured states, the elevator the plant reports it
+        # flew), started afresh from the state it joined at, as the node does. Right after the
+        # join they can differ (the node's readers match the plant's writers one by one, and until
+        # the outputs match it models the elevator from the commands; with eps = 0.01 a small
+        # difference in z saturates dhat), then the contraction of the sliding mode brings the two
+        # together: equal to the bit over the last 3 s in 10 of 10 runs here, 7 of them with two CPU
+        # hogs. The first observer, before the kill, is the same computation from step 0.
+        # (Not |dhat - d| against its value before the kill, as before: dhat estimates the lumped
+        # disturbance, whose model-mismatch part depends on the trajectory flown without it.)
+        from hfv_control.core.laws import observer_from_params
+        from hfv_plant.model import nominal_model
+
+        def replay(k0: int, k1: int) -> np.ndarray:
+            obs = observer_from_params(p, *nominal_model(p))
+            obs.reset(run.x_meas[k0:k0 + 1])
+            out = np.empty((k1 - k0, 3))
+            for k in range(k0, k1):
+                out[k - k0] = obs.estimate(run.x_meas[k:k + 1])[0]
+                obs.update(run.x_meas[k:k + 1], run.u_applied[k:k + 1])
+            return out
+        tail = slice(n - 3 * int(rate), n - 1)  # the last step's estimate may come after the run completes
+        assert np.isfinite(run.dhat[tail]).all(), "the collector has the restarted observer's estimates"
+        np.testing.assert_allclose(run.dhat[tail], replay(k_join, n - 1)[tail.start - k_join:], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(run.dhat[:k_kill - 1], replay(0, k_kill - 1), rtol=0, atol=1e-9)
+        assert np.abs(run.dhat[tail]).max() > 0.05  # an estimate, not two zeros
     # The loop is whole again: over the last second theta holds the command. For the controller
     # this is the rejoin's evidence: flying again it takes theta to its new 5 deg, frozen it stays
     # at 3.27 deg, and 0.5 deg is well inside half that 1.73 deg gap. For the others their own
