@@ -3,7 +3,8 @@
 Per step k (docs/design.md section 3): estimate from ``x_k`` (publish ``dhat_k``), then integrate ``z``
 with the elevator flown over the period. How inputs are taken is one policy per mode:
 :class:`LockstepSteps` matches them by stamp (a state k+1 that arrives before command k
-waits in a buffer), :class:`RealtimeSteps` steps on each new state with what it has.
+waits in a buffer), :class:`RealtimeSteps` steps on each new state with the plant's report of
+the elevator flown for it (waiting for that report, at most until a later state or report).
 """
 from __future__ import annotations
 
@@ -83,56 +84,68 @@ class LockstepSteps:
 class RealtimeSteps:
     """Realtime: on each state, integrate z with the elevator flown over the last period, then
     estimate. Flown: the plant's report on hfv/outputs stamped with that state when the law
-    assumes the plant's actuator (``model.actuator: plant``), else the latest command through
-    the actuator model.
+    assumes the plant's actuator (``model.actuator: plant``), else the command the node had when
+    the state came, through the actuator model (which runs on every step's command either way,
+    so that it is current when a report is missing).
 
     The plant sends a step's outputs just before its state, but they are two topics, and a loaded
     machine delivers them in either order. So once this plant's reports have been seen (since
     the start or the join), a state whose report has not come yet waits for it: until the report
-    (then the step is taken with it), a malformed one, or the next state (then the step is taken
-    with the model, counted as ``modelled_elevator``). Taking the step with the model at once
-    was wrong whenever the plant did not fly the command (a rejected command held, a late one):
-    seen as a saturated estimate, |dhat - d| of 2 in the q channel for the rest of a flight."""
+    (then the step is taken with it), a malformed one, or a later state or report (then the step
+    is taken with the model, counted as ``modelled_elevator``). Taking the step with the model at
+    once was wrong whenever the plant did not fly the command (a rejected command held, a late
+    one). A state stamped at or before the last one taken is dropped (``stale_states``)."""
+
+    #: Reports kept ahead of their states (the outputs can run that many steps ahead).
+    MAX_REPORTS = 64
 
     def __init__(self, node: "ObserverNode"):
         self.node = node
-        #: (stamp of the outputs, elevator flown before it; None: the report was unusable)
-        self.report: tuple[int, float | None] | None = None
-        self.waiting: tuple[int, np.ndarray] | None = None  # a state whose report has not come
+        #: stamp of the outputs -> the elevator flown before it (None: the report was unusable)
+        self.reports: dict[int, float | None] = {}
+        #: a state whose report has not come: (stamp, state, the latest command when it came)
+        self.waiting: tuple[int, np.ndarray, float] | None = None
+        self.last_ns: int | None = None  # the stamp of the last state taken
         self.reported = False  # this plant's reports seen since the (re)start
 
     def restart(self, ns: int) -> None:
-        self.report = self.waiting = None
-        self.reported = False
+        # the outputs of the state restarted at come just before it: they say this plant reports
+        self.reports = {ns: self.reports[ns]} if ns in self.reports else {}
+        self.reported = bool(self.reports)
+        self.waiting = self.last_ns = None
 
     def state(self, ns: int, x: np.ndarray) -> None:
         node = self.node
         if not np.all(np.isfinite(x)):
             node.diag.count("rejected_states", f"rejected non-finite state stamped {ns * 1e-9:.6f} s")
             return
-        if self.waiting is not None:  # its report did not come before this state
-            self.step(*self.waiting, modelled=True)
-        if ns != node.start_ns and self.reported and (self.report is None or self.report[0] != ns):
-            self.waiting = (ns, x)
+        newest = self.waiting[0] if self.waiting is not None else self.last_ns
+        if newest is not None and ns <= newest:
+            node.diag.count("stale_states", f"dropped stale or duplicated state stamped {ns * 1e-9:.6f} s")
             return
-        self.step(ns, x)
+        if self.waiting is not None:  # its report did not come before this state
+            self.step(*self.waiting)
+        if ns != node.start_ns and ns not in self.reports and self.reported and node.p["model.actuator"] == "plant":
+            self.waiting = (ns, x, node.u_latest)
+            return
+        self.step(ns, x, node.u_latest)
 
-    def step(self, ns: int, x: np.ndarray, *, modelled: bool = False) -> None:
+    def step(self, ns: int, x: np.ndarray, u_cmd: float) -> None:
         node = self.node
         self.waiting = None
+        self.last_ns = ns
         if ns != node.start_ns:
             node.swap_pending()
-            report = self.report[1] if self.report is not None and self.report[0] == ns else None
+            report = self.reports.pop(ns, None) if node.p["model.actuator"] == "plant" else None
+            flown = node.fly(u_cmd)
             if report is not None:
-                node.u_flown = np.array([report])
-                flown = node.u_flown
-            else:
-                if modelled:
-                    node.diag.count("modelled_elevator", f"no hfv/outputs for the state stamped {ns * 1e-9:.6f} s"
-                                    " before the next state: its elevator modelled from the command",
-                                    log_every=1000)
-                flown = node.fly(node.u_latest)
+                node.u_flown = flown = np.array([report])
+            elif self.reported and node.p["model.actuator"] == "plant":
+                node.diag.count("modelled_elevator", f"no usable hfv/outputs for the state stamped {ns * 1e-9:.6f} s"
+                                " in time: its elevator modelled from the command", log_every=1000)
             node.obs.update(node.x_cur, flown)
+        for old in [k for k in self.reports if k <= ns]:
+            del self.reports[old]
         node.estimate(ns, x)
 
     def command(self, ns: int, u: float) -> None:
@@ -140,12 +153,14 @@ class RealtimeSteps:
 
     def outputs(self, ns: int, flown: float | None) -> None:
         """The plant's report stamped ``ns`` (``flown`` None: it came malformed)."""
-        if self.node.p["model.actuator"] != "plant":
+        if self.node.p["model.actuator"] != "plant" or (self.last_ns is not None and ns <= self.last_ns):
             return
-        self.report = (ns, flown)
+        self.reports[ns] = flown
         self.reported = True
+        while len(self.reports) > self.MAX_REPORTS:
+            del self.reports[min(self.reports)]
         if self.waiting is not None and self.waiting[0] <= ns:
-            self.step(*self.waiting, modelled=self.waiting[0] != ns)
+            self.step(*self.waiting)
 
 
 class ObserverNode(ParamNode):

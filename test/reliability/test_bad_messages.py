@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from sensor_msgs.msg import JointState
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "integration"))
@@ -113,12 +114,14 @@ def test_realtime_observer_integrates_the_reported_elevator_and_counts_malformed
 def test_realtime_observer_takes_each_step_with_its_report_whichever_topic_comes_first(ros_context):
     """The plant sends a step's outputs just before its state, but a loaded machine delivers the
     two topics in either order. A state that comes before its report waits for it (the estimate
-    then equals the outputs-first one, bit for bit); a report that never comes is replaced by the
-    model at the next state, counted as ``modelled_elevator``. Checked against the core's observer
-    fed the reported elevators. (Before: the state that came first was taken with the command
-    through the model; with the plant holding a rejected command, a restarted observer's q
-    estimate sat at -phi for the rest of a realtime flight.)"""
+    then equals the outputs-first one, bit for bit); a report that never comes is replaced, at the
+    next state, by the command the node had when the state came through the actuator model (which
+    runs on every step's command, reports or not), counted as ``modelled_elevator``; a duplicated
+    state is dropped. Checked against the core's observer fed the same elevators. (Before: the
+    state that came first was taken at once with the modelled command; with the plant holding a
+    rejected command, the estimate's q channel sat at -phi.)"""
     from geometry_msgs.msg import Vector3Stamped
+    from rclpy.parameter import Parameter
     from rclpy.serialization import serialize_message
 
     from hfv_control.ros import observer_node
@@ -126,11 +129,13 @@ def test_realtime_observer_takes_each_step_with_its_report_whichever_topic_comes
     from hfv_control.ros.runner import node_parameters
     from hfv_plant.model import OUTPUT_LABELS, nominal_model
 
-    p = harsh(1.0, mode="realtime")
+    # a rate-limited elevator: the model's output depends on every command it has been fed
+    p = harsh(1.0, mode="realtime", elevator_rate_limit_deg_s=20.0)
     h = period_ns(p["control_rate_hz"])
     node = observer_node.ObserverNode(context=ros_context, enable_rosout=False,
                                       parameter_overrides=node_parameters(observer_node.SPECS, p))
     ref = observer_from_params(p, *nominal_model(p))
+    model = observer_node.actuator_model(p, h)  # the node's, from rest at the start
     try:
         def outputs(ns, flown):
             m = JointState(position=[0.0] * len(OUTPUT_LABELS) + [flown, 0.0])
@@ -143,38 +148,50 @@ def test_realtime_observer_takes_each_step_with_its_report_whichever_topic_comes
             m.vector.x, m.vector.y, m.vector.z = x
             node.on_state(serialize_message(m))
 
-        xs = [np.array([[0.01 + 1e-3 * k, 2e-3 * k, 0.02 + 1e-3 * k * k]]) for k in range(5)]
-        flown = [None, 0.004, -0.003, 0.002, 0.001]  # what the plant reports it flew before state k
-        node.u_latest = 0.5  # the latest command: not what the plant flew (held, say)
+        def command(u):
+            m = JointState(name=["elevator"], position=[u])
+            node.on_command(serialize_message(m))
+
+        xs = [np.array([[0.01 + 1e-3 * k, 2e-3 * k, 0.02 + 1e-3 * k * k]]) for k in range(7)]
         published = []
         node.pub.send = lambda ns, v: published.append((ns, list(v)))
+
+        def want(k, flown):  # the core's estimate at step k after integrating step k-1 with ``flown``
+            ref.update(xs[k - 1], np.array([flown]))
+            return (k * h, ref.estimate(xs[k])[0].tolist())
+
         state(0, xs[0][0])
         ref.reset(xs[0])
-        want = [ref.estimate(xs[0])[0].tolist()]
-        outputs(h, flown[1])  # outputs first: the step at once
+        assert published == [(0, ref.estimate(xs[0])[0].tolist())]
+        command(0.5)  # the command the plant will not fly (it holds another, say)
+        outputs(h, 0.004)  # outputs first: the step at once
         state(h, xs[1][0])
-        ref.update(xs[0], np.array([flown[1]]))
-        want.append(ref.estimate(xs[1])[0].tolist())
-        assert published == [(0, want[0]), (h, want[1])]
+        model.fly(np.array([0.5]))
+        assert published[1] == want(1, 0.004)
         state(2 * h, xs[2][0])  # the state first: it waits for its report ...
         assert len(published) == 2
-        outputs(2 * h, flown[2])  # ... and is taken with it
-        ref.update(xs[1], np.array([flown[2]]))
-        want.append(ref.estimate(xs[2])[0].tolist())
-        assert published[2] == (2 * h, want[2])
-        state(3 * h, xs[3][0])  # its report is lost: the next state takes it with the model
+        outputs(2 * h, -0.003)  # ... and is taken with it
+        model.fly(np.array([0.5]))
+        assert published[2] == want(2, -0.003)
+        state(2 * h, xs[2][0])  # a duplicate: dropped
+        assert len(published) == 3 and node.diag.counts["stale_states"] == 1
+        state(3 * h, xs[3][0])  # its report is lost ...
+        command(0.0)  # (the controller's answer to it comes before the next state)
         assert len(published) == 3
-        state(4 * h, xs[4][0])
-        assert "modelled_elevator" in node.diag.counts and node.diag.counts["modelled_elevator"] == 1
-        model = observer_node.actuator_model(p, h)
-        model.reset(at=0.5)
-        ref.update(xs[2], model.fly(np.array([0.5])))
-        want.append(ref.estimate(xs[3])[0].tolist())
-        assert published[3] == (3 * h, want[3])
+        state(4 * h, xs[4][0])  # ... the next state takes it with the model, on the command it had: 0.5
+        assert node.diag.counts["modelled_elevator"] == 1
+        assert published[3] == want(3, float(model.fly(np.array([0.5]))[0]))
         assert len(published) == 4  # state 4 waits for its own report
-        outputs(4 * h, flown[4])
-        ref.update(xs[3], np.array([flown[4]]))
-        assert published[4] == (4 * h, ref.estimate(xs[4])[0].tolist())
-        assert want[2] != want[1] and published[3][1] != published[4][1]  # the estimates moved
+        outputs(4 * h, 0.001)
+        model.fly(np.array([0.0]))
+        assert published[4] == want(4, 0.001)
+        # the node's model ran on every step's command (three 0.5, then 0.0: up three rate limits, down one)
+        np.testing.assert_array_equal(node.actuator.state, model.state)
+        assert float(model.state[0, 0]) == pytest.approx(2 * math.radians(20.0) * 1e-3)
+        # model.actuator off the plant: no waiting, no reports, the model on the latest command
+        node.set_parameters([Parameter("model.actuator", value="none")])
+        state(5 * h, xs[5][0])
+        assert published[5] == want(5, 0.0)  # "none": the command itself
+        assert node.diag.counts["modelled_elevator"] == 1
     finally:
         node.destroy_node()
