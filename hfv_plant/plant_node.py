@@ -37,8 +37,6 @@ from hfv_plant.specs import ACTUATOR_SPECS, LOOP_SPECS, PLANT_NODE_SPECS, RUN_SP
 
 SPECS = (VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + LOOP_SPECS + ACTUATOR_SPECS + SENSOR_SPECS
          + PLANT_NODE_SPECS)
-#: A perturbation command beyond this is not an elevator deflection but a fault (pi/2).
-ABSURD_ELEVATOR_RAD = 1.5707963267948966
 #: Realtime health: an achieved rate below this share of the target, or late inputs in more
 #: than this share of a diagnostics period's steps, is an ERROR (any shortfall is a WARN).
 RATE_ERROR_SHARE = 0.9
@@ -364,10 +362,10 @@ class PlantNode(ParamNode):
         if not self.running or not self.inputs.accept(T.ELEVATOR_CMD.name, ns):
             return
         self.inputs.rejoined(T.ELEVATOR_CMD.name)
-        good = len(position) == 1 and np.isfinite(position[0]) and abs(position[0]) <= ABSURD_ELEVATOR_RAD
+        good = len(position) == 1 and np.isfinite(position[0]) and abs(position[0]) <= T.ABSURD_ELEVATOR_RAD
         if not good:
             self.diag.count("rejected_commands", f"rejected elevator command {list(position)!r} stamped"
-                            f" {ns * 1e-9:.6f} s (need one finite value within +-{ABSURD_ELEVATOR_RAD:g} rad):"
+                            f" {ns * 1e-9:.6f} s (need one finite value within +-{T.ABSURD_ELEVATOR_RAD:g} rad):"
                             " holding the last good one")
         value = position[0] if good else float(self.u_last[0])
         self.inputs.command(ns, value, ns if good else self.u_src_ns)  # the stamp of the command the value came from

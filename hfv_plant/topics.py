@@ -114,6 +114,9 @@ STATE_TRUE = Topic("hfv/state_true", VECTOR3_STAMPED, LOOP_PUB,
 DISTURBANCE = Topic("hfv/disturbance", VECTOR3_STAMPED, LOOP_PUB, "the true disturbance d(t_k) (rad/s, rad/s^2, rad/s)")
 ESTIMATE = Topic("hfv/disturbance_estimate", VECTOR3_STAMPED, LOOP_PUB, "the observer's estimate dhat_k")
 ELEVATOR_CMD = Topic("hfv/elevator_cmd", JOINT_STATE, LOOP_PUB, "u_k (rad): joint 'elevator', position", ELEVATOR)
+#: A command beyond this (pi/2) is not an elevator deflection but a fault: the plant rejects it and
+#: holds the last good one, and the observer, modelling the elevator flown, does the same.
+ABSURD_ELEVATOR_RAD = 1.5707963267948966
 OUTPUTS_TOPIC = Topic("hfv/outputs", JOINT_STATE, LOOP_PUB,
                       "outputs at t_k of the true state (qdot as its sensor gives it) and the elevator flown, one"
                       " named position each", OUTPUTS)

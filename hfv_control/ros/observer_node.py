@@ -92,12 +92,14 @@ class RealtimeSteps:
     machine delivers them in either order. So once this plant's reports have been seen (since
     the start or the join), a state whose report has not come yet waits for it: until the report
     (then the step is taken with it), a malformed one, or a later state or report (then the step
-    is taken with the model, counted as ``modelled_elevator``). Taking the step with the model at
-    once was wrong whenever the plant did not fly the command (a rejected command held, a late
-    one). A state stamped at or before the last one taken is dropped (``stale_states``)."""
+    is taken with the model, counted as ``modelled_elevator``); a state whose report cannot come
+    any more (a later one is there) does not wait. The estimate of a waiting state goes out when
+    it is taken: at most a period late. Taking the step with the model at once was wrong whenever
+    the plant did not fly the command (a rejected command held, a late one). A state stamped at or
+    before the last one taken or waiting is dropped (``stale_states``)."""
 
-    #: Reports kept ahead of their states (the outputs can run that many steps ahead).
-    MAX_REPORTS = 64
+    #: How far ahead of the last state taken a report is kept, in steps (the outputs may run ahead).
+    AHEAD_STEPS = 64
 
     def __init__(self, node: "ObserverNode"):
         self.node = node
@@ -109,8 +111,11 @@ class RealtimeSteps:
         self.reported = False  # this plant's reports seen since the (re)start
 
     def restart(self, ns: int) -> None:
-        # the outputs of the state restarted at come just before it: they say this plant reports
-        self.reports = {ns: self.reports[ns]} if ns in self.reports else {}
+        """A new run (``ns`` 0) or a join at ``ns``: the reports of this state and the next ones
+        (outputs come just before their state, and may run ahead) are kept, and say this plant
+        reports; anything else is another run's."""
+        top = ns + self.AHEAD_STEPS * self.node.h_ns
+        self.reports = {k: v for k, v in self.reports.items() if ns <= k <= top}
         self.reported = bool(self.reports)
         self.waiting = self.last_ns = None
 
@@ -125,7 +130,8 @@ class RealtimeSteps:
             return
         if self.waiting is not None:  # its report did not come before this state
             self.step(*self.waiting)
-        if ns != node.start_ns and ns not in self.reports and self.reported and node.p["model.actuator"] == "plant":
+        if (ns != node.start_ns and self.reported and node.p["model.actuator"] == "plant" and ns not in self.reports
+                and not any(k > ns for k in self.reports)):  # later ones there: its own is lost (in-order topics)
             self.waiting = (ns, x, node.u_latest)
             return
         self.step(ns, x, node.u_latest)
@@ -152,13 +158,19 @@ class RealtimeSteps:
         """The latest command is kept by the node (for the model when no report comes)."""
 
     def outputs(self, ns: int, flown: float | None) -> None:
-        """The plant's report stamped ``ns`` (``flown`` None: it came malformed)."""
-        if self.node.p["model.actuator"] != "plant" or (self.last_ns is not None and ns <= self.last_ns):
+        """The plant's report stamped ``ns`` (``flown`` None: it came malformed). Kept from just
+        after the last state taken to :data:`AHEAD_STEPS` beyond it; any report stamped 0 too
+        (a new run's first)."""
+        if self.node.p["model.actuator"] != "plant":
+            return
+        last = self.last_ns
+        if ns != 0 and last is not None and not last < ns <= last + self.AHEAD_STEPS * self.node.h_ns:
             return
         self.reports[ns] = flown
         self.reported = True
-        while len(self.reports) > self.MAX_REPORTS:
-            del self.reports[min(self.reports)]
+        if last is None:  # before the first state: the newest are the ones a join will need
+            while len(self.reports) > self.AHEAD_STEPS:
+                del self.reports[min(self.reports)]
         if self.waiting is not None and self.waiting[0] <= ns:
             self.step(*self.waiting)
 
@@ -244,9 +256,10 @@ class ObserverNode(ParamNode):
     def on_command(self, raw: bytes) -> None:
         ns, position = T.decode_joint_state(raw)
         u = position[0] if len(position) == 1 else math.nan
-        if not math.isfinite(u):
+        if not (math.isfinite(u) and abs(u) <= T.ABSURD_ELEVATOR_RAD):  # as the plant, which holds the last good one
             self.diag.count("rejected_commands", f"rejected elevator command {list(position)!r}"
-                            f" stamped {ns * 1e-9:.6f} s: using the last good one")
+                            f" stamped {ns * 1e-9:.6f} s (need one finite value within"
+                            f" +-{T.ABSURD_ELEVATOR_RAD:g} rad): using the last good one")
             u = self.u_latest
         self.u_latest = u
         self.steps.command(ns, u)

@@ -195,3 +195,76 @@ def test_realtime_observer_takes_each_step_with_its_report_whichever_topic_comes
         assert node.diag.counts["modelled_elevator"] == 1
     finally:
         node.destroy_node()
+
+
+def test_realtime_observer_joining_keeps_the_reports_ahead_and_models_the_plants_held_command(ros_context):
+    """Joining mid-flight, the reports that came before the join state (outputs may run ahead) are
+    the next steps' elevators; a state whose report is lost while a later one is there is taken at
+    once with the model, and a report of a later step ends a wait the same way; a command beyond
+    +-pi/2 is rejected, as the plant rejects it, and the model flies the last good one, which is
+    what the plant holds. Checked against the core's observer fed the same elevators."""
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import serialize_message
+
+    from hfv_control.ros import observer_node
+    from hfv_control.core.laws import observer_from_params
+    from hfv_control.ros.runner import node_parameters
+    from hfv_plant.model import OUTPUT_LABELS, nominal_model
+
+    p = harsh(1.0, mode="realtime")
+    h = period_ns(p["control_rate_hz"])
+    node = observer_node.ObserverNode(context=ros_context, enable_rosout=False,
+                                      parameter_overrides=node_parameters(observer_node.SPECS, p))
+    ref = observer_from_params(p, *nominal_model(p))
+    try:
+        assert node.warmed.wait(60), "the kernels loaded (a join waits for them)"
+
+        def outputs(k, flown):
+            m = JointState(position=[0.0] * len(OUTPUT_LABELS) + [flown, 0.0])
+            set_stamp(m.header.stamp, k * h)
+            node.on_outputs(serialize_message(m))
+
+        def state(k, x):
+            m = Vector3Stamped()
+            set_stamp(m.header.stamp, k * h)
+            m.vector.x, m.vector.y, m.vector.z = x[0]
+            node.on_state(serialize_message(m))
+
+        def command(u):
+            node.on_command(serialize_message(JointState(name=["elevator"], position=[u])))
+
+        xs = {k: np.array([[0.01 + 1e-3 * k, 2e-3 * (k - 10), 0.02 + 1e-4 * k * k]]) for k in range(10, 18)}
+        published = []
+        node.pub.send = lambda ns, v: published.append((ns // h, list(v)))
+
+        def want(k, flown):
+            ref.update(xs[k - 1], np.array([flown]))
+            return (k, ref.estimate(xs[k])[0].tolist())
+
+        outputs(10, 0.0)
+        outputs(11, 0.002)  # ahead of the join
+        state(10, xs[10])  # the join
+        ref.reset(xs[10])
+        assert published == [(10, ref.estimate(xs[10])[0].tolist())]
+        command(0.3)
+        command(5.0)  # absurd: rejected, 0.3 kept
+        assert node.diag.counts["rejected_commands"] == 1 and node.u_latest == 0.3
+        outputs(12, 0.003)
+        state(11, xs[11])  # its report came before the join
+        assert published[1] == want(11, 0.002)
+        state(12, xs[12])
+        assert published[2] == want(12, 0.003)
+        outputs(14, 0.005)  # 13's report is lost, 14's is early
+        state(13, xs[13])  # no wait: the model, on 0.3 (harsh's actuator flies the command)
+        assert published[3] == want(13, 0.3) and node.diag.counts["modelled_elevator"] == 1
+        state(14, xs[14])
+        assert published[4] == want(14, 0.005)
+        state(15, xs[15])  # waits ...
+        assert len(published) == 5
+        outputs(16, 0.006)  # ... 15's report is lost: 16's ends the wait, with the model
+        assert published[5] == want(15, 0.3) and node.diag.counts["modelled_elevator"] == 2
+        state(16, xs[16])
+        assert published[6] == want(16, 0.006)
+        assert len({tuple(v) for _, v in published}) == len(published)  # every estimate moved
+    finally:
+        node.destroy_node()
