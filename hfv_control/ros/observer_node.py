@@ -110,6 +110,11 @@ class RealtimeSteps:
         self.last_ns: int | None = None  # the stamp of the last state taken
         self.reported = False  # this plant's reports seen since the (re)start
 
+    @property
+    def reporting(self) -> bool:
+        """The law assumes the plant's actuator: the plant's reports are the elevator flown."""
+        return self.node.p["model.actuator"] == "plant"
+
     def restart(self, ns: int) -> None:
         """A new run (``ns`` 0) or a join at ``ns``: the reports of this state and the next ones
         (outputs come just before their state, and may run ahead) are kept, and say this plant
@@ -130,7 +135,7 @@ class RealtimeSteps:
             return
         if self.waiting is not None:  # its report did not come before this state
             self.step(*self.waiting)
-        if (ns != node.start_ns and self.reported and node.p["model.actuator"] == "plant" and ns not in self.reports
+        if (ns != node.start_ns and self.reported and self.reporting and ns not in self.reports
                 and not any(k > ns for k in self.reports)):  # later ones there: its own is lost (in-order topics)
             self.waiting = (ns, x, node.u_latest)
             return
@@ -142,11 +147,11 @@ class RealtimeSteps:
         self.last_ns = ns
         if ns != node.start_ns:
             node.swap_pending()
-            report = self.reports.pop(ns, None) if node.p["model.actuator"] == "plant" else None
+            report = self.reports.pop(ns, None) if self.reporting else None
             flown = node.fly(u_cmd)
             if report is not None:
                 node.u_flown = flown = np.array([report])
-            elif self.reported and node.p["model.actuator"] == "plant":
+            elif self.reported and self.reporting:
                 node.diag.count("modelled_elevator", f"no usable hfv/outputs for the state stamped {ns * 1e-9:.6f} s"
                                 " in time: its elevator modelled from the command", log_every=1000)
             node.obs.update(node.x_cur, flown)
@@ -161,7 +166,7 @@ class RealtimeSteps:
         """The plant's report stamped ``ns`` (``flown`` None: it came malformed). Kept from just
         after the last state taken to :data:`AHEAD_STEPS` beyond it; any report stamped 0 too
         (a new run's first)."""
-        if self.node.p["model.actuator"] != "plant":
+        if not self.reporting:
             return
         last = self.last_ns
         if ns != 0 and last is not None and not last < ns <= last + self.AHEAD_STEPS * self.node.h_ns:

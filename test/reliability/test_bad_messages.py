@@ -63,48 +63,68 @@ def test_plant_survives_stale_duplicated_future_empty_and_absurd_commands(ros_co
     assert diag.values["plant"]["stale_elevator_cmd"] == "1"
 
 
+class FedObserver:
+    """A realtime observer node in this process, its inputs fed by calling its callbacks with
+    serialized messages (what DDS hands it), what it publishes recorded in ``published``
+    ((stamp, dhat)), and the core's observer for the same parameters beside it (``ref``)."""
+
+    def __init__(self, ros_context, p):
+        from hfv_control.core.laws import observer_from_params
+        from hfv_control.ros import observer_node
+        from hfv_control.ros.runner import node_parameters
+        from hfv_plant.model import nominal_model
+
+        self.h = period_ns(p["control_rate_hz"])
+        self.node = observer_node.ObserverNode(context=ros_context, enable_rosout=False,
+                                               parameter_overrides=node_parameters(observer_node.SPECS, p))
+        self.ref = observer_from_params(p, *nominal_model(p))
+        self.published: list[tuple[int, list[float]]] = []
+        self.node.pub.send = lambda ns, v: self.published.append((ns, list(v)))
+
+    def outputs(self, ns: int, position) -> None:
+        from rclpy.serialization import serialize_message
+        m = JointState(position=list(position))
+        set_stamp(m.header.stamp, ns)
+        self.node.on_outputs(serialize_message(m))
+
+    def report(self, ns: int, flown: float) -> None:
+        """hfv/outputs stamped ``ns`` saying the plant flew ``flown`` over the last period."""
+        from hfv_plant.model import OUTPUT_LABELS
+        self.outputs(ns, [0.0] * len(OUTPUT_LABELS) + [flown, 0.0])
+
+    def state(self, ns: int, x) -> None:
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.serialization import serialize_message
+        m = Vector3Stamped()
+        set_stamp(m.header.stamp, ns)
+        m.vector.x, m.vector.y, m.vector.z = (float(v) for v in np.ravel(x))
+        self.node.on_state(serialize_message(m))
+
+    def command(self, u: float) -> None:
+        from rclpy.serialization import serialize_message
+        self.node.on_command(serialize_message(JointState(name=["elevator"], position=[u])))
+
+
 def test_realtime_observer_integrates_the_reported_elevator_and_counts_malformed_outputs(ros_context):
     """Realtime: z integrates with the elevator the plant reports for that step; a malformed
     report is counted and the elevator modelled from the command instead (the offline way)."""
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
-
-    from hfv_control.ros import observer_node
-    from hfv_control.core.laws import observer_from_params
-    from hfv_control.ros.runner import node_parameters
-    from hfv_plant.model import nominal_model
     from hfv_plant.model import OUTPUT_LABELS
 
-    p = harsh(1.0, mode="realtime", elevator_limit_deg=0.1)
-    h = period_ns(p["control_rate_hz"])
-    node = observer_node.ObserverNode(context=ros_context, enable_rosout=False,
-                                      parameter_overrides=node_parameters(observer_node.SPECS, p))
-    ref = observer_from_params(p, *nominal_model(p))
+    fed = FedObserver(ros_context, harsh(1.0, mode="realtime", elevator_limit_deg=0.1))
+    node, ref, h = fed.node, fed.ref, fed.h
     try:
-        def outputs(ns, data):
-            m = JointState(position=list(data))
-            set_stamp(m.header.stamp, ns)
-            node.on_outputs(serialize_message(m))
-
-        def state(ns, x):
-            from geometry_msgs.msg import Vector3Stamped
-            m = Vector3Stamped()
-            set_stamp(m.header.stamp, ns)
-            m.vector.x, m.vector.y, m.vector.z = x
-            node.on_state(serialize_message(m))
-
         x0, x1, x2 = [0.01, 0.0, 0.02], [0.011, 0.001, 0.02], [0.012, 0.002, 0.021]
-        state(0, x0)
+        fed.state(0, x0)
         ref.reset(np.array([x0]))
         ref.estimate(np.array([x0]))
         node.u_latest = 0.05  # a command far beyond the 0.1 deg limit
-        outputs(h, [0.0] * len(OUTPUT_LABELS) + [0.0012, 0.0])  # the plant reports what it flew
-        state(h, x1)
+        fed.outputs(h, [0.0] * len(OUTPUT_LABELS) + [0.0012, 0.0])  # the plant reports what it flew
+        fed.state(h, x1)
         ref.update(np.array([x0]), np.array([0.0012]))
         np.testing.assert_array_equal(node.dhat, ref.estimate(np.array([x1])))
-        outputs(2 * h, [0.0] * 3)  # malformed: too short
+        fed.outputs(2 * h, [0.0] * 3)  # malformed: too short
         assert node.diag.counts["rejected_outputs"] == 1
-        state(2 * h, x2)  # no report for this step: the command through the actuator model
+        fed.state(2 * h, x2)  # no report for this step: the command through the actuator model
         ref.update(np.array([x1]), np.clip(np.array([0.05]), -math.radians(0.1), math.radians(0.1)))
         np.testing.assert_array_equal(node.dhat, ref.estimate(np.array([x2])))
     finally:
@@ -120,41 +140,18 @@ def test_realtime_observer_takes_each_step_with_its_report_whichever_topic_comes
     state is dropped. Checked against the core's observer fed the same elevators. (Before: the
     state that came first was taken at once with the modelled command; with the plant holding a
     rejected command, the estimate's q channel sat at -phi.)"""
-    from geometry_msgs.msg import Vector3Stamped
     from rclpy.parameter import Parameter
-    from rclpy.serialization import serialize_message
 
     from hfv_control.ros import observer_node
-    from hfv_control.core.laws import observer_from_params
-    from hfv_control.ros.runner import node_parameters
-    from hfv_plant.model import OUTPUT_LABELS, nominal_model
 
     # a rate-limited elevator: the model's output depends on every command it has been fed
     p = harsh(1.0, mode="realtime", elevator_rate_limit_deg_s=20.0)
-    h = period_ns(p["control_rate_hz"])
-    node = observer_node.ObserverNode(context=ros_context, enable_rosout=False,
-                                      parameter_overrides=node_parameters(observer_node.SPECS, p))
-    ref = observer_from_params(p, *nominal_model(p))
+    fed = FedObserver(ros_context, p)
+    node, ref, h, published = fed.node, fed.ref, fed.h, fed.published
+    state, outputs, command = fed.state, fed.report, fed.command
     model = observer_node.actuator_model(p, h)  # the node's, from rest at the start
     try:
-        def outputs(ns, flown):
-            m = JointState(position=[0.0] * len(OUTPUT_LABELS) + [flown, 0.0])
-            set_stamp(m.header.stamp, ns)
-            node.on_outputs(serialize_message(m))
-
-        def state(ns, x):
-            m = Vector3Stamped()
-            set_stamp(m.header.stamp, ns)
-            m.vector.x, m.vector.y, m.vector.z = x
-            node.on_state(serialize_message(m))
-
-        def command(u):
-            m = JointState(name=["elevator"], position=[u])
-            node.on_command(serialize_message(m))
-
         xs = [np.array([[0.01 + 1e-3 * k, 2e-3 * k, 0.02 + 1e-3 * k * k]]) for k in range(7)]
-        published = []
-        node.pub.send = lambda ns, v: published.append((ns, list(v)))
 
         def want(k, flown):  # the core's estimate at step k after integrating step k-1 with ``flown``
             ref.update(xs[k - 1], np.array([flown]))
@@ -203,49 +200,28 @@ def test_realtime_observer_joining_keeps_the_reports_ahead_and_models_the_plants
     once with the model, and a report of a later step ends a wait the same way; a command beyond
     +-pi/2 is rejected, as the plant rejects it, and the model flies the last good one, which is
     what the plant holds. Checked against the core's observer fed the same elevators."""
-    from geometry_msgs.msg import Vector3Stamped
-    from rclpy.serialization import serialize_message
-
-    from hfv_control.ros import observer_node
-    from hfv_control.core.laws import observer_from_params
-    from hfv_control.ros.runner import node_parameters
-    from hfv_plant.model import OUTPUT_LABELS, nominal_model
-
-    p = harsh(1.0, mode="realtime")
-    h = period_ns(p["control_rate_hz"])
-    node = observer_node.ObserverNode(context=ros_context, enable_rosout=False,
-                                      parameter_overrides=node_parameters(observer_node.SPECS, p))
-    ref = observer_from_params(p, *nominal_model(p))
+    fed = FedObserver(ros_context, harsh(1.0, mode="realtime"))
+    node, ref, h, published, command = fed.node, fed.ref, fed.h, fed.published, fed.command
     try:
         assert node.warmed.wait(60), "the kernels loaded (a join waits for them)"
 
-        def outputs(k, flown):
-            m = JointState(position=[0.0] * len(OUTPUT_LABELS) + [flown, 0.0])
-            set_stamp(m.header.stamp, k * h)
-            node.on_outputs(serialize_message(m))
+        def outputs(k, flown):  # by step number
+            fed.report(k * h, flown)
 
         def state(k, x):
-            m = Vector3Stamped()
-            set_stamp(m.header.stamp, k * h)
-            m.vector.x, m.vector.y, m.vector.z = x[0]
-            node.on_state(serialize_message(m))
-
-        def command(u):
-            node.on_command(serialize_message(JointState(name=["elevator"], position=[u])))
+            fed.state(k * h, x)
 
         xs = {k: np.array([[0.01 + 1e-3 * k, 2e-3 * (k - 10), 0.02 + 1e-4 * k * k]]) for k in range(10, 18)}
-        published = []
-        node.pub.send = lambda ns, v: published.append((ns // h, list(v)))
 
         def want(k, flown):
             ref.update(xs[k - 1], np.array([flown]))
-            return (k, ref.estimate(xs[k])[0].tolist())
+            return (k * h, ref.estimate(xs[k])[0].tolist())
 
         outputs(10, 0.0)
         outputs(11, 0.002)  # ahead of the join
         state(10, xs[10])  # the join
         ref.reset(xs[10])
-        assert published == [(10, ref.estimate(xs[10])[0].tolist())]
+        assert published == [(10 * h, ref.estimate(xs[10])[0].tolist())]
         command(0.3)
         command(5.0)  # absurd: rejected, 0.3 kept
         assert node.diag.counts["rejected_commands"] == 1 and node.u_latest == 0.3
