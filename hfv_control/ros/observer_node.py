@@ -9,6 +9,7 @@ the elevator flown for it (waiting for that report, at most until a later state 
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, Mapping
 
 import numpy as np
@@ -19,6 +20,7 @@ from hfv_plant import topics as T
 from hfv_plant.ros import messages as M
 from hfv_plant.ros.params import ParamNode
 from hfv_plant.ros.spin import ReadyAnnouncer, run_node, warm_in_background
+from hfv_plant.ros.timers import wall_timer
 from hfv_plant.specs import ACTUATOR_SPECS, LOOP_SPECS, RATE_SPECS
 
 from hfv_control.core.laws import actuator_model, observer_from_params
@@ -93,13 +95,19 @@ class RealtimeSteps:
     the start or the join), a state whose report has not come yet waits for it: until the report
     (then the step is taken with it), a malformed one, or a later state or report (then the step
     is taken with the model, counted as ``modelled_elevator``); a state whose report cannot come
-    any more (a later one is there) does not wait. The estimate of a waiting state goes out when
-    it is taken: at most a period late. Taking the step with the model at once was wrong whenever
-    the plant did not fly the command (a rejected command held, a late one). A state stamped at or
-    before the last one taken or waiting is dropped (``stale_states``)."""
+    any more (a later one is there) does not wait, nor does any once ``model.actuator`` is no longer
+    the plant's. The estimate of a waiting state goes out when it is taken: at most a period late
+    while the plant flies; if nothing more comes (the plant stopped, its last report lost), after
+    :data:`WAIT_LIMIT_S` of wall time, with the model (:meth:`expire`, on a wall timer). Taking the
+    step with the model at once was wrong whenever the plant did not fly the command (a rejected
+    command held, a late one). A state stamped at or before the last one taken or waiting is
+    dropped (``stale_states``)."""
 
     #: How far ahead of the last state taken a report is kept, in steps (the outputs may run ahead).
     AHEAD_STEPS = 64
+    #: The longest a state waits for its report in wall time, in seconds (and at least two
+    #: periods): a hundred periods at 1 kHz, when a flying plant would have sent a later state.
+    WAIT_LIMIT_S = 0.1
 
     def __init__(self, node: "ObserverNode"):
         self.node = node
@@ -107,6 +115,7 @@ class RealtimeSteps:
         self.reports: dict[int, float | None] = {}
         #: a state whose report has not come: (stamp, state, the latest command when it came)
         self.waiting: tuple[int, np.ndarray, float] | None = None
+        self.waiting_since = 0.0  # time.monotonic() when it began to wait
         self.last_ns: int | None = None  # the stamp of the last state taken
         self.reported = False  # this plant's reports seen since the (re)start
 
@@ -137,9 +146,18 @@ class RealtimeSteps:
             self.step(*self.waiting)
         if (ns != node.start_ns and self.reported and self.reporting and ns not in self.reports
                 and not any(k > ns for k in self.reports)):  # later ones there: its own is lost (in-order topics)
-            self.waiting = (ns, x, node.u_latest)
+            self.waiting, self.waiting_since = (ns, x, node.u_latest), time.monotonic()
             return
         self.step(ns, x, node.u_latest)
+
+    def expire(self, now: float) -> None:
+        """Take a state that has waited too long (``now``: ``time.monotonic()``) with the model; any
+        waiting state once the plant's reports are no longer the elevator flown."""
+        if self.waiting is None:
+            return
+        limit = max(self.WAIT_LIMIT_S, 2e-9 * self.node.h_ns)
+        if not self.reporting or now - self.waiting_since >= limit:
+            self.step(*self.waiting)
 
     def step(self, ns: int, x: np.ndarray, u_cmd: float) -> None:
         node = self.node
@@ -193,6 +211,9 @@ class ObserverNode(ParamNode):
         self.sub_cmd = M.subscription(self, T.ELEVATOR_CMD, self.on_command, T.LOOP_SUB, raw=True)
         self.sub_out = M.subscription(self, T.OUTPUTS_TOPIC, self.on_outputs, T.LOOP_SUB, raw=True)
         self.steps = RealtimeSteps(self) if self.p["mode"] == "realtime" else LockstepSteps(self)
+        if isinstance(self.steps, RealtimeSteps):  # a report lost at the end of a flight: a bounded wait
+            self.wait_timer = wall_timer(self, RealtimeSteps.WAIT_LIMIT_S / 2,
+                                         lambda: self.steps.expire(time.monotonic()))
         #: The elevator flown, as the law's actuator model says for the commands (as offline,
         #: hfv_control.core.laws.Law); None = not known yet (joined mid-flight).
         self.u_flown: np.ndarray | None = np.zeros(1)
@@ -231,6 +252,8 @@ class ObserverNode(ParamNode):
     def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
         self.pending = self.build(self.p)
         self.get_logger().info(f"observer retuned ({', '.join(changed)}): effective from the next step")
+        if "model.actuator" in changed and isinstance(self.steps, RealtimeSteps):
+            self.steps.expire(time.monotonic())  # off the plant's actuator: a waiting state goes now
 
     def swap_pending(self) -> None:
         """A retune takes over the running observer's state at the next step."""

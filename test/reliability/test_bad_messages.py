@@ -194,6 +194,55 @@ def test_realtime_observer_takes_each_step_with_its_report_whichever_topic_comes
         node.destroy_node()
 
 
+def test_realtime_observer_ends_a_wait_on_its_wall_time_limit_and_when_the_model_leaves_the_plant(ros_context):
+    """A state whose report never comes and after which nothing comes (the plant stopped) is
+    taken with the model once it has waited ``WAIT_LIMIT_S`` of wall time, by the node's own wall
+    timer (spun here); a waiting state is taken at once when ``model.actuator`` leaves the plant's.
+    (Before: the last estimate of a flight whose last report was lost never went out.)"""
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from hfv_control.ros.observer_node import RealtimeSteps
+
+    fed = FedObserver(ros_context, harsh(1.0, mode="realtime"))
+    node, ref, h, published = fed.node, fed.ref, fed.h, fed.published
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    try:
+        xs = [np.array([[0.01 + 1e-3 * k, 2e-3 * k, 0.02 + 1e-3 * k * k]]) for k in range(4)]
+
+        def want(k, flown):
+            ref.update(xs[k - 1], np.array([flown]))
+            return (k * h, ref.estimate(xs[k])[0].tolist())
+
+        fed.state(0, xs[0][0])
+        ref.reset(xs[0])
+        fed.command(0.02)
+        fed.report(h, 0.01)
+        fed.state(h, xs[1][0])
+        assert published[1] == want(1, 0.01)
+        fed.command(0.03)
+        t0 = time.monotonic()
+        fed.state(2 * h, xs[2][0])  # its report is lost, and nothing else comes
+        ex.spin_once(timeout_sec=0.01)
+        assert len(published) == 2  # waiting
+        spin_until(ex, lambda: len(published) == 3, timeout_s=5.0, what="the wait to end")
+        assert time.monotonic() - t0 >= RealtimeSteps.WAIT_LIMIT_S
+        assert published[2] == want(2, 0.03)  # harsh's actuator model flies the command
+        assert node.diag.counts["modelled_elevator"] == 1
+        fed.command(-0.01)
+        fed.state(3 * h, xs[3][0])  # waits ...
+        assert len(published) == 3
+        node.set_parameters([Parameter("model.actuator", value="none")])  # ... until the model leaves the plant
+        assert published[3] == want(3, -0.01)
+        assert node.diag.counts["modelled_elevator"] == 1  # the plant's reports no longer the elevator flown
+    finally:
+        ex.remove_node(node)
+        node.destroy_node()
+
+
 def test_realtime_observer_joining_keeps_the_reports_ahead_and_models_the_plants_held_command(ros_context):
     """Joining mid-flight, the reports that came before the join state (outputs may run ahead) are
     the next steps' elevators; a state whose report is lost while a later one is there is taken at
