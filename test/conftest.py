@@ -31,6 +31,12 @@ def pytest_sessionstart(session):
     warm()
 
 
+def pytest_sessionfinish(session, exitstatus):
+    """The Fast DDS shared-memory files of the node processes the tests killed (SIGKILL), which
+    would otherwise stay in /dev/shm until the next reboot."""
+    environment.clean_shared_memory()
+
+
 def pytest_addoption(parser):
     parser.addoption("--run-soak", action="store_true", default=False,
                      help="also run the long tests marked 'soak' (make soak)")

@@ -104,6 +104,8 @@ class Children:
                 except ProcessLookupError:
                     pass
                 pr.wait(timeout=5)
+        if any(pr.returncode is not None and pr.returncode < 0 for pr in self.procs.values()):
+            environment.clean_shared_memory()  # a child killed by a signal left its Fast DDS files
 
     def log_tail(self, name: str, lines: int = 5) -> str:
         try:

@@ -6,6 +6,10 @@ ROS nodes (the runner, the player, the demo) and the test session. Nothing here 
 from __future__ import annotations
 
 import os
+import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 from typing import MutableMapping
 
@@ -34,3 +38,22 @@ def domain_id(environ: MutableMapping[str, str] | None = None) -> int:
         return int(env.get("ROS_DOMAIN_ID", "") or 0)
     except ValueError:
         return 0
+
+
+def clean_shared_memory(timeout_s: float = 20.0) -> int | None:
+    """Remove the Fast DDS shared-memory files in ``/dev/shm`` that no process holds any more
+    (``fastdds shm clean``), which a process killed by a signal leaves behind (about 0.5 MB
+    each, until the next reboot). Returns the number of segments removed, or None when the tool
+    is not there (another middleware, a trimmed install) or fails. Files a live process holds
+    are left alone, whoever it belongs to."""
+    tool = Path(sys.executable).with_name("fastdds")
+    found = str(tool) if tool.exists() else shutil.which("fastdds")
+    if found is None:
+        return None
+    try:
+        out = subprocess.run([found, "shm", "clean"], capture_output=True, text=True, timeout=timeout_s,
+                             env=configure(dict(os.environ)))
+    except (OSError, subprocess.SubprocessError):
+        return None
+    m = re.search(r"(\d+) zombie segments cleaned", out.stdout)
+    return int(m.group(1)) if out.returncode == 0 and m else None

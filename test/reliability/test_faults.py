@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -262,3 +263,33 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     theta_err = np.degrees(np.abs(run.x[-last_s:, 2] - np.radians(theta_c)).max())
     print(f"{name}: |theta - theta_c| over the last second <= {theta_err:.3f} deg")
     assert theta_err < 0.5
+
+
+def test_the_shared_memory_a_killed_node_leaves_is_cleaned(ros_domain):
+    """A process killed by SIGKILL leaves its Fast DDS shared-memory segment in /dev/shm (until
+    the next reboot); ``clean_shared_memory`` (run by the runner after a child died by a signal,
+    and at the end of the test session) removes it, and leaves alone what a live process holds."""
+    from hfv_plant.ros import environment
+
+    shm = Path("/dev/shm")
+    code = ("import rclpy, sys, time; rclpy.init(); n = rclpy.create_node('shm_probe');"
+            " print('up', flush=True); time.sleep(60)")
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                             env=environment.configure(dict(os.environ)))
+    try:
+        assert child.stdout.readline().strip() == "up"
+        time.sleep(0.5)  # its transports open
+        # the child's own segment: the one it maps (alone on its domain, it maps no other's)
+        maps = Path(f"/proc/{child.pid}/maps").read_text()
+        held = {Path(f).name for f in re.findall(r"(/dev/shm/fastrtps_\w+)", maps) if "port" not in f}
+        assert len(held) == 1, f"the node's segment in /dev/shm (Fast DDS's shared memory): {held}"
+        files = {f for f in (shm / n for n in held) for f in (f, f.with_name(f.name + "_el")) if f.exists()}
+        assert files and environment.clean_shared_memory() is not None
+        assert all(f.exists() for f in files), "a live process's segment is left alone"
+    finally:
+        child.kill()
+        child.wait(timeout=10)
+    assert all(f.exists() for f in files), "SIGKILL leaves the segment behind"
+    removed = environment.clean_shared_memory()
+    assert removed is not None and removed >= 1
+    assert not any(f.exists() for f in files)
