@@ -27,3 +27,14 @@ def test_readme_names_the_two_commands_first():
     text = README.read_text(encoding="utf-8")
     assert text.index("make demo") < text.index("## One run")
     assert text.index("make test") < text.index("## One run")
+
+
+def test_the_ros_install_pins_what_make_venv_pins():
+    """docs/ros.md installs requirements-ros.txt beside a ROS 2 install: the same versions as the
+    tested venv's, so that the numbers there are the ones the tests assert."""
+    def pins(name):
+        lines = (ROOT / name).read_text().splitlines()
+        return dict(line.split("==") for line in lines if line and not line.startswith("#"))
+    ros, venv = pins("requirements-ros.txt"), pins("requirements.txt")
+    assert {"numba", "llvmlite", "rosbags", "control"} <= set(ros)
+    assert {k: venv.get(k) for k in ros} == ros

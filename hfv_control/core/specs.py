@@ -101,7 +101,8 @@ RECORDER_SPECS = (
               "the flight's nodes (in this namespace) whose parameters describe the flight", read_only=True),
     ParamSpec("recorder.describe_timeout_s", "double", 10.0, "s",
               "how long to wait for a node's parameters (its services, then its answers; unanswered requests are"
-              " sent again every second) before recording it as missing",
+              " sent again every second) before recording it as missing, counted from when every loop topic"
+              " has a publisher",
               0.0, 3600.0, low_open=True),
     ParamSpec("recorder.after_flight", "string", "exit", "",
               "when the plant reports the flight done: close the bag and exit, or close it and record the"

@@ -117,7 +117,7 @@ class Recorder(ParamNode):
         self.missing: list[str] = []
         self.asked: dict[str, float] = {}  # node -> when its parameters were last asked for
         self.run_set = False
-        self.t0 = time.monotonic()
+        self.t0: float | None = None  # when every loop topic had a publisher: the give-up clock starts
         self.flight_ns = 0
         self.topics_added = False
         self.get_logger().info(f"recording to {self.bag_dir}")
@@ -169,17 +169,22 @@ class Recorder(ParamNode):
 
     # -- the flight's description ----------------------------------------------------------------
     def describe_nodes(self) -> None:
-        """Ask every node for its parameters (list, then get); give up on one after the timeout."""
+        """Ask every node for its parameters (list, then get); give up on one after the timeout,
+        counted from when every loop topic has a publisher (the loop is up, so each of its nodes
+        should answer at once): before that the flight cannot start, and nodes started by hand,
+        one command after another, may take a while to come."""
         if self.writer is None or self.run_set:
             return
         now = time.monotonic()
         timeout = self.p["recorder.describe_timeout_s"]
+        if self.t0 is None and all(self.subs[t.name].get_publisher_count() >= 1 for t in REQUIRED):
+            self.t0 = now
         for name, client in self.param_clients.items():
             if name in self.described or name in self.missing:
                 continue
             if name in self.asked and now - self.asked[name] < ASK_AGAIN_S:
                 continue
-            if now - self.t0 > timeout:
+            if self.t0 is not None and now - self.t0 > timeout:
                 self.missing.append(name)
                 why = "no answer from the parameter services" if name in self.asked else "no parameter services"
                 self.get_logger().warning(f"{why} of node '{name}' after {timeout:g} s: the bag records it as"

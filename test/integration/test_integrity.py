@@ -30,7 +30,9 @@ BIN = Path(sys.executable).parent
 
 def test_a_live_recorder_bag_holds_the_flights_own_parameters(tmp_path, ros_domain):
     """The four node executables and the recorder executable (as with `ros2 run`), a non-default
-    law, command, seed and gain: the bag scores as `hfv-sim --offline` with those settings."""
+    law, command, seed and gain: the bag scores as `hfv-sim --offline` with those settings. The
+    recorder is started first and the nodes only after its describe timeout (as when they are
+    typed one after another): it gives up on a node only that long after the loop is up."""
     p = run_parameters("paper_ideal", law="nominal", sets={"duration_s": 3.0, "theta_c_deg": 5.0, "seed": 7,
                                                            "cascade.w_theta": 3.0})
     pf = tmp_path / "params.yaml"
@@ -38,7 +40,9 @@ def test_a_live_recorder_bag_holds_the_flights_own_parameters(tmp_path, ros_doma
     bag = tmp_path / "live"
     kids = Children(tmp_path)
     try:
-        kids.start("recorder", [find_executable("recorder"), "--ros-args", "-p", f"recorder.bag_dir:={bag}"])
+        kids.start("recorder", [find_executable("recorder"), "--ros-args", "-p", f"recorder.bag_dir:={bag}",
+                                "-p", "recorder.describe_timeout_s:=1.0"])
+        time.sleep(3.0)  # past the timeout, before any node is there
         for name in ("plant", "disturbance_injector", "observer", "controller"):
             extra = ["-p", "lockstep.wait_for:=[controller,disturbance_injector,recorder]"] if name == "plant" else []
             kids.start(name, [find_executable(name), "--ros-args", "--params-file", str(pf), *extra])
