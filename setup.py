@@ -15,8 +15,8 @@ CONSOLE_SCRIPTS = [
     "hfv-replay = hfv_control.tools.replay:main",
     "hfv-analyze = hfv_control.tools.analyze:main",
     # the nodes
-    "plant = hfv_plant.ros.entry:plant",
-    "disturbance_injector = hfv_plant.ros.entry:disturbance_injector",
+    "plant = hfv_control.ros.entry:plant",
+    "disturbance_injector = hfv_control.ros.entry:disturbance_injector",
     "observer = hfv_control.ros.entry:observer",
     "controller = hfv_control.ros.entry:controller",
     "recorder = hfv_control.ros.entry:recorder",

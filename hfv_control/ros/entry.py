@@ -1,5 +1,18 @@
-"""Entry points of the control side's node executables (see :func:`hfv_plant.ros.signals.launch`)."""
+"""Entry points of the package's node executables (see :func:`hfv_plant.ros.signals.launch`).
+
+The plant and the injector are hfv_plant's nodes, which know only their own parameters (the
+lower layer knows nothing of the laws). Their executables run them here, with every name a node
+of the package declares, so that they refuse a typo in a parameter file or a ``-p`` as the
+control side's nodes do, while one ``/**:`` file still serves the whole graph."""
 from hfv_plant.ros.signals import launch
+
+
+def plant() -> int:
+    return launch("hfv_control.ros.entry", "_plant")
+
+
+def disturbance_injector() -> int:
+    return launch("hfv_control.ros.entry", "_disturbance_injector")
 
 
 def observer() -> int:
@@ -12,3 +25,19 @@ def controller() -> int:
 
 def recorder() -> int:
     return launch("hfv_control.ros.recorder_node")
+
+
+def _plant() -> int:
+    from hfv_plant.plant_node import PlantNode
+    return _lower_node(PlantNode)
+
+
+def _disturbance_injector() -> int:
+    from hfv_plant.disturbance_node import DisturbanceInjector
+    return _lower_node(DisturbanceInjector)
+
+
+def _lower_node(factory) -> int:
+    from hfv_control.core.specs import NODE_PARAMETERS
+    from hfv_plant.ros.spin import run_node
+    return run_node(factory, known=NODE_PARAMETERS)

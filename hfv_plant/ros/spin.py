@@ -132,10 +132,12 @@ def _check(name: str, value: Any, schema: Schema, typos: bool, where: str) -> No
 
 
 def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
-             teardown_s: float = signals.TEARDOWN_S) -> int:
+             known: Schema | None = None, teardown_s: float = signals.TEARDOWN_S) -> int:
     """``main()`` of a node executable. Exit status: 0, or the node's ``exit_code`` when it
     has one (the plant: 1 for a flight that did not complete); 2 for bad parameters; 1, with
-    every thread's stack on stderr, when tearing down takes over ``teardown_s``."""
+    every thread's stack on stderr, when tearing down takes over ``teardown_s``. ``known``
+    (default: the factory's ``KNOWN``): every name a node of the graph declares, to refuse
+    the others (:func:`check_arguments`)."""
     environment.configure()
     args = list(sys.argv if args is None else args)
     prog = os.path.basename(args[0])
@@ -145,7 +147,8 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
               f"Parameters: ros2 param describe while it runs, or docs/parameters.md of hfv_control.")
         return 0
     try:
-        check_arguments(args, Schema.of(getattr(factory, "SPECS", ())), getattr(factory, "KNOWN", None))
+        check_arguments(args, Schema.of(getattr(factory, "SPECS", ())),
+                        known if known is not None else getattr(factory, "KNOWN", None))
     except ParameterError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2

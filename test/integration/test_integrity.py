@@ -385,6 +385,13 @@ def test_a_stuck_teardown_exits_1_with_its_stacks_and_a_finished_one_disarms_the
 
 
 def test_bad_input_exits_2(tmp_path):
+    # a typo: the plant's and the injector's executables know every name the package's nodes declare
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("/**:\n  ros__parameters:\n    delta_iy: 0.1\n    cascade.w_theta: 3.0\n    delta_iyy: 0.5\n")
+    for name in ("plant", "disturbance_injector"):
+        for args in (["-p", "disturbnce.profile:=none"], ["--params-file", str(typo)]):
+            r = subprocess.run([find_executable(name), "--ros-args", *args], capture_output=True, text=True, timeout=60)
+            assert r.returncode == 2 and "unknown parameter" in r.stderr and "Traceback" not in r.stderr, (name, r.stderr)
     existing = tmp_path / "bag"
     existing.mkdir()
     r = subprocess.run([str(BIN / "hfv-sim"), "--ros", "--bag", str(existing)], capture_output=True, text=True,
