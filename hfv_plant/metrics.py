@@ -82,11 +82,13 @@ CHANNELS = ("theta", "alpha", "q", "mu")
 
 def channel_signals(x: np.ndarray, r: np.ndarray) -> dict[str, tuple[np.ndarray, float]]:
     """``name -> (y(t), command)`` for the scored channels of a state history ``x`` (n, 3)."""
+    with np.errstate(invalid="ignore"):  # inf - inf in a departed flight: NaN, scored as such
+        mu = x[:, 2] - x[:, 0]
     return {
         "theta": (x[:, 2], float(r[2])),
         "alpha": (x[:, 0], float(r[0])),
         "q": (x[:, 1], float(r[1])),
-        "mu": (x[:, 2] - x[:, 0], float(r[2] - r[0])),
+        "mu": (mu, float(r[2] - r[0])),
     }
 
 

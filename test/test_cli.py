@@ -92,8 +92,11 @@ def test_json_to_file_also_prints_the_report(capsys, monkeypatch, tmp_path):
     assert rc == 0
     res = strict_json(out.read_text())
     assert res["law"] == "hybrid" and res["scenario"] == "paper_harsh"
-    assert "theta" in stdout and "paper" in stdout
-    assert "5.28" in stdout  # the paper's Table 3 hybrid ts,max beside ours
+    assert "theta" in stdout and "5.28" not in stdout  # a 1 s flight: no paper row beside it, and why
+    assert "the paper's rows go beside 20 s flights, as the paper's; not beside these of 1 s" in stdout
+    rc = main_text(monkeypatch, ["--scenario", "paper_harsh", "--law", "hybrid"])
+    stdout, _ = capsys.readouterr()
+    assert rc == 0 and "5.28" in stdout  # the paper's Table 3 hybrid ts,max beside ours, 20 s
 
 
 def test_text_report_without_paper_row(capsys, monkeypatch):

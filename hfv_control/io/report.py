@@ -50,19 +50,35 @@ def render(head: Sequence[str], rows: Sequence[Sequence[str]], *, left: int | It
     return "\n".join([line(head), "  ".join("-" * w for w in widths)] + [line(r) for r in rows])
 
 
-def fmt_ts(settled, ts) -> str:
+#: A channel whose error over the ess window exceeds this (rad; rad/s for q), or that became
+#: non-finite, has departed: its time-to-settle cell reads "diverged" (docs/design.md, metrics).
+DIVERGED_RAD = 1.0
+
+
+def diverged(ess) -> bool:
+    """``ess`` (None: the channel became non-finite) says the channel departed."""
+    return ess is None or ess > DIVERGED_RAD
+
+
+def fmt_ts(settled, ts, ess=0.0) -> str:
+    if diverged(ess):
+        return "diverged"
     if settled is None:
         return "-"
     return f"{ts:.2f} s" if settled else "not settled"
 
 
 def fmt_num(v, spec: str) -> str:
-    return "-" if v is None else format(v, spec)
+    """``v`` in ``spec``; a fixed-point spec gives way to 3 significant digits from 1e6 on (a departed
+    flight's overshoot, 4.8e+16 %, rather than 17 digits that break the columns)."""
+    if v is None:
+        return "-"
+    return format(v, ".3g" if spec.endswith("f") and abs(v) >= 1e6 else spec)
 
 
 def channel_table(result: Mapping) -> str:
     """One run: a row per channel."""
-    rows = [[name, fmt_ts(m["settled"], m["ts_s"]), fmt_num(m["ess"], ".3e"),
+    rows = [[name, fmt_ts(m["settled"], m["ts_s"], m["ess"]), fmt_num(m["ess"], ".3e"),
              fmt_num(m["ov_pct"], ".2f") + (" %" if m["ov_pct"] is not None else "")]
             for name, m in result["channels"].items()]
     return render(["channel", "ts", "ess (rad)", "ov"], rows)
@@ -84,12 +100,25 @@ def _paper_cells(row: Mapping | None) -> list[str]:
 HEADERS = ["ts,max s", "ts,min s", "ess,max", "ess,min", "ov,max %", "ov,min %"]
 
 
+#: The paper's flights last 20 s: its rows go beside flights as long (ts, and ess over the last
+#: 2 s, mean something else in a 2 s flight).
+PAPER_DURATION_S = 20.0
+
+
 def comparison_table(results: Iterable[Mapping], *, markdown: bool = False) -> str:
-    """Table-3/4 style: per run, our summary then the paper's matching row."""
-    rows = []
+    """Table-3/4 style: per run, our summary then the paper's matching row (for a flight as long
+    as the paper's; a note says when one was left out)."""
+    rows, other = [], set()
     for r in results:
         rows.append([r["scenario"], r["law"], "ours"] + _summary_cells(r["summary"]))
         paper = paper_row(r["scenario"], r["law"])
-        if paper is not None:
+        if paper is not None and r.get("duration_s", PAPER_DURATION_S) != PAPER_DURATION_S:
+            other.add(r["duration_s"])
+        elif paper is not None:
             rows.append(["", "", "paper"] + _paper_cells(paper))
-    return render(["scenario", "law", ""] + HEADERS, rows, left=3, markdown=markdown)
+    table = render(["scenario", "law", ""] + HEADERS, rows, left=3, markdown=markdown)
+    if other:
+        table += ("\n\n" if markdown else "\n") + (
+            f"(the paper's rows go beside {PAPER_DURATION_S:g} s flights, as the paper's;"
+            f" not beside these of {', '.join(f'{d:g}' for d in sorted(other))} s)")
+    return table

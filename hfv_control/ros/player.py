@@ -77,9 +77,10 @@ class Player(Node):
 
 
 def replay(path: str, *, rate: float | None = 1.0, topics=None, context=None, extra_nodes=(),
-           wait_subscribers_s: float = 10.0) -> int:
+           wait_subscribers_s: float = 10.0, timing: dict | None = None) -> int:
     """Play a bag; returns the number of messages published. Stops early on SIGINT/SIGTERM
-    (with :mod:`hfv_plant.ros.signals` installed)."""
+    (with :mod:`hfv_plant.ros.signals` installed). ``timing``, if given, receives the recorded
+    span published and the wall time it took (``recorded_s``, ``wall_s``)."""
     msgs = load_messages(path, topics)
     own = context is None
     if own:
@@ -98,6 +99,9 @@ def replay(path: str, *, rate: float | None = 1.0, topics=None, context=None, ex
         while not signals.stop_requested() and player.publish_due(t0):
             for _ in range(1 if rate is not None else 4):
                 ex.spin_once(timeout_sec=0.0005 if rate is not None else 0.0)
+        if timing is not None:
+            span = msgs[player.i - 1][0] - msgs[0][0] if player.i else 0
+            timing.update(recorded_s=span * 1e-9, wall_s=time.monotonic() - t0)
         end = time.monotonic() + 0.5
         while time.monotonic() < end and not signals.stop_requested():
             ex.spin_once(timeout_sec=0.05)

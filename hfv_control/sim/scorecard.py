@@ -4,7 +4,7 @@ Per law:
 
 - its linear margins around paper_ideal's operating point, continuous (the design view) and
   discrete (what flies at 1 kHz), from :mod:`hfv_control.sim.analysis`;
-- the largest transport delay with which a paper_ideal flight still settles, from the
+- the largest transport delay up to which a paper_ideal flight settles, from the
   nonlinear simulation (:mod:`hfv_control.sim.delay`);
 - the discrete margins again with paper_realistic's actuator and sensors in the loop;
 - paper_realistic flown: theta's metrics of seed 0, the share of ``runs`` flights (seeds
@@ -27,8 +27,6 @@ from hfv_control.sim.offline import simulate_batch
 from hfv_control.sim.scenarios import run_parameters
 
 DESIGN = "paper_ideal"
-#: A flight whose theta error over the last window exceeds this (rad) has departed: no ess or ov shown.
-DIVERGED_RAD = 1.0
 REALISTIC = "paper_realistic"
 
 
@@ -90,7 +88,7 @@ def _pm(m: Mapping[str, Any]) -> str:
 
 def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
     """The scorecard as two tables (margins; the realistic flight) and the notes."""
-    from hfv_control.io.report import render
+    from hfv_control.io.report import diverged as departed, render
     head1 = ["law", "k range (cont)", "PM deg@rad/s (cont)", "DM ms (cont)", "k range (disc)",
              "PM deg@rad/s (disc)", "DM ms (disc)", "settles to ms", f"DM ms ({card['realistic_scenario']})"]
     head2 = ["law", "theta ts s", "ess rad", "ov %", "settled", "u rms deg", "u' rms deg/s"]
@@ -100,7 +98,7 @@ def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
         rows1.append([law, _gain(mc), _pm(mc), _ms(mc["delay_margin_s"]), _gain(md), _pm(md),
                       _ms(md["delay_margin_s"]), _ms(c["largest_settling_delay_s"]), _ms(mr["delay_margin_s"])])
         r, s0 = c["realistic"], c["realistic"]["seed0"]
-        diverged = s0["ess"] is None or s0["ess"] > DIVERGED_RAD
+        diverged = departed(s0["ess"])  # no ess or ov shown
         rows2.append([law, "diverged" if diverged else "not settled" if not s0["settled"] else f"{s0['ts_s']:.2f}",
                       "-" if diverged else f"{s0['ess']:.2e}",
                       "-" if diverged or s0["ov_pct"] is None else f"{s0['ov_pct']:.2f}",
@@ -115,7 +113,7 @@ def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
             notes.append(f"{law} (delay): {c['delay_note']}")
     out = [f"Margins around {card['design_scenario']} (loop broken at the elevator, adaptation frozen;"
            f" k: gain range, PM: phase margin at the crossover, DM: delay margin; 'settles to': the largest"
-           f" transport delay with which the nonlinear {card['design_scenario']} flight still settles):",
+           f" transport delay up to which the nonlinear {card['design_scenario']} flight settles):",
            render(head1, rows1, left=(0,), markdown=markdown), "",
            f"{card['realistic_scenario']} flown (seed 0; 'settled' over seeds 0..{card['runs'] - 1};"
            f" elevator activity: mean over those flights):",

@@ -15,7 +15,7 @@ from hfv_control.core.adaptive import LawError
 from hfv_control.core.base import LAWS
 from hfv_control.io.report import fmt_num, write_json
 from hfv_control.sim import analysis
-from hfv_control.tools.common import add_scenario_arguments, parameters_from
+from hfv_control.tools.common import add_scenario_arguments, console, parameters_from
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--plot", metavar="FILE.png", help="draw Bode and Nyquist plots per law, margins marked")
     ap.add_argument("--scorecard", action="store_true",
                     help="every law side by side: margins (paper_ideal, continuous and discrete; paper_realistic),"
-                         " the largest delay that still settles, paper_realistic flown (about 20 s);"
+                         " the largest delay up to which it settles, paper_realistic flown (about 20 s);"
                          " --json writes it, the scenario options do not apply")
     return ap
 
@@ -131,6 +131,7 @@ def print_scorecard(out=None, *, json_path: str | None = None, markdown: bool = 
     return card
 
 
+@console
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(argv)

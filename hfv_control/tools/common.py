@@ -3,12 +3,29 @@ same tables the code uses (the scenarios, the laws, the schema), and how they be
 from __future__ import annotations
 
 import argparse
-from typing import Any
+import functools
+import os
+import sys
+from typing import Any, Callable
 
 from hfv_plant.schema import parse_assignment, parse_value
 
 from hfv_control.core.base import LAWS
 from hfv_control.sim.scenarios import SCENARIOS, run_parameters
+
+
+def console(main: Callable[..., int]) -> Callable[..., int]:
+    """A tool's ``main``: its output cut short by a closed pipe (``hfv-sim ... | head -1``) ends
+    it quietly with status 1, as a Unix tool ends, after its own clean-up (a bag closed) has run,
+    instead of a BrokenPipeError traceback."""
+    @functools.wraps(main)
+    def run(*args, **kwargs) -> int:
+        try:
+            return main(*args, **kwargs)
+        except BrokenPipeError:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's last flush too
+            return 1
+    return run
 
 
 def add_scenario_arguments(ap: argparse.ArgumentParser, *, default_scenario: str = "paper_harsh",

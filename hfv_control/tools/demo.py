@@ -19,6 +19,7 @@ from hfv_plant.ros import environment, signals
 
 from hfv_control.io.report import channel_table, comparison_table
 from hfv_control.sim.scenarios import run_parameters
+from hfv_control.tools.common import console
 from hfv_control.tools.sim import result_dict
 
 SCENARIOS = ("paper_ideal", "paper_harsh")
@@ -143,6 +144,7 @@ def _line(i: int, total: int, scenario: str, law: str, res: dict, seconds: float
             f"  ov {th['ov_pct']:.2f} %   ({seconds:.1f} s)")
 
 
+@console
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(argv)

@@ -58,7 +58,7 @@ def parameter_table() -> str:
     for title, nodes, specs in GROUPS + ((("other laws", "controller", others),) if others else ()):
         lines.append(f"| **{title}** | | | | | *declared by: {nodes}* |")
         for s in specs:
-            allowed = s.allowed().replace("|", "\\|")
+            allowed = s.allowed().replace("|", "\\|") + ("; **read-only**" if s.read_only else "")
             desc = s.description.replace("|", "\\|")
             lines.append(f"| `{s.name}` | {s.type} | `{_default(s)}` | {s.unit} | {allowed} | {desc} |")
     lines += ["", END]

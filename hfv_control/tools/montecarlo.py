@@ -16,21 +16,18 @@ from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.laws import LAWS
-from hfv_control.io.report import render, write_json
+from hfv_control.io.report import fmt_num, render, write_json
 from hfv_control.sim.montecarlo import (ACTIVITY, BACKENDS, DEFAULT_CHUNK, DEFAULT_LAWS, DEFAULT_VARY, METRIC_LABELS,
                                         METRICS,
                                         VARIATIONS, Campaign, run_campaign)
 from hfv_control.sim.scenarios import SCENARIOS
+from hfv_control.tools.common import console
 
 
 # -- presentation --------------------------------------------------------------
 
 def _cell(metric: str, v) -> str:
-    if v is None:
-        return "-"
-    if metric == "ess":
-        return f"{v:.2e}"
-    return f"{v:.2f}"
+    return fmt_num(v, ".2e" if metric == "ess" else ".2f")
 
 
 def table(res: Mapping, *, markdown: bool = False) -> str:
@@ -81,7 +78,7 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
     for law, r in res["results"].items():
         w = r["worst"]["overall"]
         ts = f"{w['ts_s']:.2f} s" if w["settled"] else "not settled"
-        ov = "-" if w["ov_pct"] is None else f"{w['ov_pct']:.2f} %"
+        ov = "-" if w["ov_pct"] is None else f"{fmt_num(w['ov_pct'], '.2f')} %"
         ess = "- (diverged)" if w["ess"] is None else f"{w['ess']:.2e}"
         print(f"  {law}: seed {w['seed']} (Iy/Iy0 {w['iy_ratio']:.4f}; ts {ts}, ess {ess}, ov {ov})",
               file=out)
@@ -201,6 +198,7 @@ def campaign_from_args(args: argparse.Namespace) -> Campaign:
                     chunk_size=args.chunk_size)
 
 
+@console
 def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)

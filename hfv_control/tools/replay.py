@@ -12,9 +12,11 @@ from typing import Sequence
 
 from hfv_control.io.bag import BagError
 from hfv_control.ros.player import replay
+from hfv_control.tools.common import console
 from hfv_plant.ros import signals
 
 
+@console
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="hfv-replay", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -27,8 +29,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.rate <= 0:
         ap.error(f"--rate must be > 0, got {args.rate}")
     saved = signals.install()
+    timing: dict = {}
     try:
-        n = replay(args.bag, rate=None if args.as_fast_as_possible else args.rate, topics=args.topics)
+        n = replay(args.bag, rate=None if args.as_fast_as_possible else args.rate, topics=args.topics,
+                   timing=timing)
     except BagError as e:
         print(f"hfv-replay: error: {e}", file=sys.stderr)
         return 2
@@ -38,6 +42,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"hfv-replay: interrupted after {n} messages", file=sys.stderr)
         return 130
     print(f"hfv-replay: published {n} messages from {args.bag}")
+    rec, wall = timing.get("recorded_s", 0.0), timing.get("wall_s", 0.0)
+    if not args.as_fast_as_possible and wall > 0 and rec > 0 and rec / wall < 0.9 * args.rate:
+        print(f"hfv-replay: warning: {rec:.1f} s of the bag took {wall:.1f} s, {rec / wall:.2f}x instead of the"
+              f" --rate {args.rate:g} asked: this machine published {n / wall:.0f} messages a second (and a"
+              f" /clock with each)",
+              file=sys.stderr)
     return 0
 
 

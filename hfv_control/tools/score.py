@@ -24,6 +24,7 @@ import numpy as np
 from hfv_control.core.laws import LAWS
 from hfv_control.io.bag import BagError, Flight, bags_in, describe_incomplete, read_bag, score_bag
 from hfv_control.io.report import comparison_table, fmt_num, fmt_ts, render, write_json
+from hfv_control.tools.common import console
 
 
 def bag_series(f: Flight) -> dict:
@@ -87,6 +88,7 @@ def as_csv(results) -> str:
     return buf.getvalue()
 
 
+@console
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="hfv-score", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)

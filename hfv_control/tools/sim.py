@@ -12,7 +12,7 @@ import numpy as np
 from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
-from hfv_control.tools.common import add_scenario_arguments, parameters_from
+from hfv_control.tools.common import add_scenario_arguments, console, parameters_from
 from hfv_control.io.report import channel_table, comparison_table, paper_row, write_json
 
 CSV_HEADER = ("t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2", "u_applied")
@@ -70,6 +70,7 @@ def print_report(res: dict, out=None) -> None:
         print("(the paper has no row for this scenario and law)", file=out)
 
 
+@console
 def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)

@@ -188,6 +188,15 @@ def test_reference_bag_scores_as_the_core_computes():
     np.testing.assert_allclose(read_bag(REFERENCE_BAG).x, simulate(p).x, atol=1e-9, rtol=0)
 
 
+def test_a_replay_that_cannot_keep_the_rate_says_so(ros_domain):
+    """The reference bag's 2 s (12,007 messages) at 1000x: no machine publishes 6 million messages a
+    second, and hfv-replay says at what rate it played instead of implying the one asked."""
+    r = subprocess.run([str(BIN / "hfv-replay"), str(REFERENCE_BAG), "--rate", "1000"], capture_output=True,
+                       text=True, timeout=120)  # ros_domain: this test's own domain, exported
+    assert r.returncode == 0 and "published 12007 messages" in r.stdout, r.stderr
+    assert "warning: 2.0 s of the bag took" in r.stderr and "instead of the --rate 1000 asked" in r.stderr
+
+
 def test_scorer_bad_inputs_one_line_each_and_others_still_scored(tmp_path):
     truncated = tmp_path / "truncated"
     truncated.mkdir()
