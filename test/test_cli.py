@@ -99,6 +99,29 @@ def test_json_to_file_also_prints_the_report(capsys, monkeypatch, tmp_path):
     assert rc == 0 and "5.28" in stdout  # the paper's Table 3 hybrid ts,max beside ours, 20 s
 
 
+@pytest.mark.parametrize("sets", [[], ["--set", "model.actuator=custom", "--set", "elevator_delay_steps=7"]],
+                         ids=["departed", "non-finite"])
+def test_a_departed_flight_reads_diverged_with_its_numbers_short(capsys, monkeypatch, sets):
+    """paper_realistic's hybrid flight departs (theta's ess about 3e13 rad); paper_ideal's hybrid with
+    7 periods of delay its model does not know goes non-finite. Each channel's ts cell reads
+    'diverged' exactly when the core's ess is above 1 rad or missing, and no cell prints 17 digits;
+    the demo's progress line prints the same flights (it once formatted a missing ess)."""
+    from hfv_control.tools.demo import _line
+
+    scenario = "paper_ideal" if sets else "paper_realistic"
+    argv = ["--scenario", scenario, "--law", "hybrid", *sets]
+    assert main_text(monkeypatch, argv) == 0
+    out, _ = capsys.readouterr()
+    score = simulate(cli.parameters_from_args(cli.build_parser().parse_args(argv))).score()
+    rows = {line.split()[0]: line for line in out.splitlines()[3:7]}
+    for ch, m in score["channels"].items():
+        assert (rows[ch].split()[1] == "diverged") == (m["ess"] is None or m["ess"] > 1.0), rows[ch]
+    assert any(m["ess"] is None or m["ess"] > 1.0 for m in score["channels"].values())
+    assert all(len(cell) < 12 for line in rows.values() for cell in line.split())
+    line = _line(0, 1, scenario, "hybrid", score, 0.1)
+    assert "ts diverged" in line and ("ess -" in line if sets else "ess 2.73e+13" in line)
+
+
 def test_text_report_without_paper_row(capsys, monkeypatch):
     rc = main_text(monkeypatch, ["--scenario", "paper_ideal", "--law", "nominal", "--duration", "0.5"])
     out, _ = capsys.readouterr()
@@ -248,3 +271,13 @@ def test_console_script():
     assert p.returncode == 2
     assert "vehicle.mass_kg" in one_line(p.stderr)
     assert p.stdout == ""
+
+
+def test_a_closed_pipe_ends_the_tool_quietly():
+    """``hfv-sim ... | head -1``: the reader gone before the report, the tool ends with status 1 and
+    no BrokenPipeError traceback (the read end is closed before the tool has even imported)."""
+    p = subprocess.Popen([str(HFV_SIM), "--scenario", "paper_ideal",
+                          "--duration", "0.1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p.stdout.close()
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 1 and err == "", err

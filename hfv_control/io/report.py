@@ -60,7 +60,7 @@ def diverged(ess) -> bool:
     return ess is None or ess > DIVERGED_RAD
 
 
-def fmt_ts(settled, ts, ess=0.0) -> str:
+def fmt_ts(settled, ts, ess) -> str:
     if diverged(ess):
         return "diverged"
     if settled is None:
@@ -85,7 +85,8 @@ def channel_table(result: Mapping) -> str:
 
 
 def _summary_cells(s: Mapping) -> list[str]:
-    ts_max = "not settled" if not s["all_settled"] else f"{s['ts_max_s']:.2f}"
+    ts_max = ("diverged" if s["channels"] and diverged(s["ess_max"]) else
+              "not settled" if not s["all_settled"] else f"{s['ts_max_s']:.2f}")
     return [ts_max, fmt_num(s["ts_min_s"], ".2f"), fmt_num(s["ess_max"], ".1e"), fmt_num(s["ess_min"], ".1e"),
             fmt_num(s["ov_max_pct"], ".2f"), fmt_num(s["ov_min_pct"], ".2f")]
 
@@ -112,7 +113,7 @@ def comparison_table(results: Iterable[Mapping], *, markdown: bool = False) -> s
     for r in results:
         rows.append([r["scenario"], r["law"], "ours"] + _summary_cells(r["summary"]))
         paper = paper_row(r["scenario"], r["law"])
-        if paper is not None and r.get("duration_s", PAPER_DURATION_S) != PAPER_DURATION_S:
+        if paper is not None and r.get("duration_s") not in (None, PAPER_DURATION_S):
             other.add(r["duration_s"])
         elif paper is not None:
             rows.append(["", "", "paper"] + _paper_cells(paper))

@@ -95,7 +95,7 @@ Sink = Callable[["ChunkTask", Mapping[str, np.ndarray]], None]
 #: How long ``--scheduler ADDR`` may take to answer before the campaign is refused.
 CONNECT_TIMEOUT_S = 10.0
 
-#: docs/design.md section 4 margins for the harsh hybrid case; the "in margins" rate and
+#: docs/design.md section 4's specification for the harsh hybrid case (printed "in spec"); the rate and
 #: the choice of the worst run measure every law against them.
 MARGINS = {"ts_s": 3.0, "ess": 1.5e-3, "ov_pct": 3.0}
 

@@ -23,9 +23,22 @@ def console(main: Callable[..., int]) -> Callable[..., int]:
         try:
             return main(*args, **kwargs)
         except BrokenPipeError:
+            if not _reader_gone(sys.stdout):
+                raise  # another pipe than stdout: a fault to report
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's last flush too
             return 1
     return run
+
+
+def _reader_gone(stream) -> bool:
+    """The pipe ``stream`` writes into has no reader any more (poll says POLLERR)."""
+    import select
+    try:
+        poller = select.poll()
+        poller.register(stream.fileno(), select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poller.poll(0))
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def add_scenario_arguments(ap: argparse.ArgumentParser, *, default_scenario: str = "paper_harsh",

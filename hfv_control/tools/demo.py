@@ -17,7 +17,7 @@ from typing import Sequence
 
 from hfv_plant.ros import environment, signals
 
-from hfv_control.io.report import channel_table, comparison_table
+from hfv_control.io.report import channel_table, comparison_table, fmt_num, fmt_ts
 from hfv_control.sim.scenarios import run_parameters
 from hfv_control.tools.common import console
 from hfv_control.tools.sim import result_dict
@@ -139,9 +139,9 @@ def _in_workers(tasks, jobs: int, by_index: dict) -> None:
 
 def _line(i: int, total: int, scenario: str, law: str, res: dict, seconds: float) -> str:
     th = res["channels"]["theta"]
-    ts = f"{th['ts_s']:.2f} s" if th["settled"] else "not settled"
-    return (f"[{i + 1}/{total}] {scenario:<12} {law:<14} theta: ts {ts:<12} ess {th['ess']:.2e} rad"
-            f"  ov {th['ov_pct']:.2f} %   ({seconds:.1f} s)")
+    ts = fmt_ts(th["settled"], th["ts_s"], th["ess"])
+    return (f"[{i + 1}/{total}] {scenario:<12} {law:<14} theta: ts {ts:<12} ess {fmt_num(th['ess'], '.2e')} rad"
+            f"  ov {fmt_num(th['ov_pct'], '.2f')} %   ({seconds:.1f} s)")
 
 
 @console

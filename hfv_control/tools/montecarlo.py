@@ -16,7 +16,7 @@ from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.laws import LAWS
-from hfv_control.io.report import fmt_num, render, write_json
+from hfv_control.io.report import fmt_num, fmt_ts, render, write_json
 from hfv_control.sim.montecarlo import (ACTIVITY, BACKENDS, DEFAULT_CHUNK, DEFAULT_LAWS, DEFAULT_VARY, METRIC_LABELS,
                                         METRICS,
                                         VARIATIONS, Campaign, run_campaign)
@@ -32,7 +32,7 @@ def _cell(metric: str, v) -> str:
 
 def table(res: Mapping, *, markdown: bool = False) -> str:
     """The per-law table: one row per law and metric (theta's), then the elevator's activity."""
-    head = ["law", "settled", "in margins", "metric", "mean", "p5", "p50", "p95", "worst", "worst seed"]
+    head = ["law", "settled", "in spec", "metric", "mean", "p5", "p50", "p95", "worst", "worst seed"]
     rows = []
     for law, r in res["results"].items():
         for j, m in enumerate((*METRICS, *ACTIVITY)):
@@ -67,7 +67,7 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
     print(table(res, markdown=markdown), file=out)
     print(file=out)
     m = res["margins"]
-    print(f"theta's ts, ess, ov; ts statistics are over the settled runs; 'in margins' = ts <= {m['ts_s']:g} s,"
+    print(f"theta's ts, ess, ov; ts statistics are over the settled runs; 'in spec' = ts <= {m['ts_s']:g} s,"
           f" ess <= {m['ess']:g} rad and ov <= {m['ov_pct']:g} % (docs/design.md, metrics). u, u': RMS of the"
           f" elevator flown and of its rate over the flight.", file=out)
     if res.get("ranges"):
@@ -77,7 +77,7 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
     print("worst run of each law (unsettled first, else the largest of ts/3 s, ess/1.5e-3 rad, ov/3 %):", file=out)
     for law, r in res["results"].items():
         w = r["worst"]["overall"]
-        ts = f"{w['ts_s']:.2f} s" if w["settled"] else "not settled"
+        ts = fmt_ts(w["settled"], w["ts_s"], w["ess"])
         ov = "-" if w["ov_pct"] is None else f"{fmt_num(w['ov_pct'], '.2f')} %"
         ess = "- (diverged)" if w["ess"] is None else f"{w['ess']:.2e}"
         print(f"  {law}: seed {w['seed']} (Iy/Iy0 {w['iy_ratio']:.4f}; ts {ts}, ess {ess}, ov {ov})",
