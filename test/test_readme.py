@@ -30,8 +30,8 @@ def test_readme_names_the_two_commands_first():
 
 
 def test_the_ros_install_pins_what_make_venv_pins():
-    """docs/ros.md installs requirements-ros.txt beside a ROS 2 install: the same versions as the
-    tested venv's, so that the numbers there are the ones the tests assert."""
+    """docs/ros.md installs requirements-ros.txt beside a ROS 2 install: the versions of the venv the
+    tests ran in (numba's above all: the kernels' compile options and the bit-for-bit claims)."""
     def pins(name):
         lines = (ROOT / name).read_text().splitlines()
         return dict(line.split("==") for line in lines if line and not line.startswith("#"))

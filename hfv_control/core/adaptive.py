@@ -9,7 +9,6 @@ The sign is + for ``e1 = xm - x``. Projection clamps Theta2 to
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov
 
 from hfv_kernels import K, rows
 
@@ -28,6 +27,8 @@ def lyapunov_p(am: np.ndarray, q0: float) -> np.ndarray:
             "the nominal closed loop is not Hurwitz (eigenvalues "
             + ", ".join(f"{e.real:.3g}" for e in eig)
             + "): no Lyapunov P exists; choose adaptive.p_source=paper")
+    from scipy.linalg import solve_continuous_lyapunov  # here: scipy costs 0.4 s, and the plant's
+    # executables import the laws' module for the parameter names only
     p = solve_continuous_lyapunov(am.T, -q0 * np.eye(am.shape[0]))
     return 0.5 * (p + p.T)
 

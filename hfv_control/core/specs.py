@@ -8,12 +8,12 @@ from __future__ import annotations
 from hfv_plant.specs import CONTROLLER_NODE_SPECS, PLANT_SPECS
 from hfv_plant.schema import ParamSpec, Schema
 
-from hfv_control.core.laws import LAWS
+from hfv_control.core.base import LAWS
 from hfv_control.core.observer import FORMS, SWITCHINGS
 
 REFERENCE_SPECS = (
     ParamSpec("theta_c_deg", "double", 3.27, "deg", "pitch-angle command theta_c", -30.0, 30.0),
-    ParamSpec("alpha_c_deg", "double", 0.0, "deg", "angle-of-attack command alpha_c (paper_literal only; scored)",
+    ParamSpec("alpha_c_deg", "double", 0.0, "deg", "angle-of-attack command alpha_c (no law flies it; the alpha and mu channels are scored against it)",
               -30.0, 30.0),
     ParamSpec("q_c_deg_s", "double", 0.0, "deg/s", "pitch-rate command q_c (paper_literal only; scored)", -100.0, 100.0),
 )
@@ -101,8 +101,8 @@ RECORDER_SPECS = (
               "the flight's nodes (in this namespace) whose parameters describe the flight", read_only=True),
     ParamSpec("recorder.describe_timeout_s", "double", 10.0, "s",
               "how long to wait for a node's parameters (its services, then its answers; unanswered requests are"
-              " sent again every second) before recording it as missing, counted from when every loop topic"
-              " has a publisher",
+              " sent again every second) before recording it as missing, counted from when the plant's, the"
+              " injector's and the controller's topics have publishers",
               0.0, 3600.0, low_open=True),
     ParamSpec("recorder.after_flight", "string", "exit", "",
               "when the plant reports the flight done: close the bag and exit, or close it and record the"

@@ -39,5 +39,8 @@ def _disturbance_injector() -> int:
 
 def _lower_node(factory) -> int:
     from hfv_control.core.specs import NODE_PARAMETERS
+    from hfv_plant.ros.signals import stop_requested
     from hfv_plant.ros.spin import run_node
+    if stop_requested():  # a Ctrl-C while the node's module was imported: as launch() does
+        return 0
     return run_node(factory, known=NODE_PARAMETERS)

@@ -117,7 +117,9 @@ class Recorder(ParamNode):
         self.missing: list[str] = []
         self.asked: dict[str, float] = {}  # node -> when its parameters were last asked for
         self.run_set = False
-        self.t0: float | None = None  # when every loop topic had a publisher: the give-up clock starts
+        self.t0: float | None = None  # when the flight's topics had publishers: the give-up clock starts
+        self.opened = time.monotonic()
+        self.said_waiting = False
         self.flight_ns = 0
         self.topics_added = False
         self.get_logger().info(f"recording to {self.bag_dir}")
@@ -170,15 +172,22 @@ class Recorder(ParamNode):
     # -- the flight's description ----------------------------------------------------------------
     def describe_nodes(self) -> None:
         """Ask every node for its parameters (list, then get); give up on one after the timeout,
-        counted from when every loop topic has a publisher (the loop is up, so each of its nodes
-        should answer at once): before that the flight cannot start, and nodes started by hand,
-        one command after another, may take a while to come."""
+        counted from when the topics a flight needs have publishers (the plant's, the injector's
+        and the controller's: the loop is up, so each node should answer at once). Before that
+        the flight cannot start, and nodes started by hand, one command after another, may take
+        a while to come; a recorder still waiting for them after the timeout says which."""
         if self.writer is None or self.run_set:
             return
         now = time.monotonic()
         timeout = self.p["recorder.describe_timeout_s"]
-        if self.t0 is None and all(self.subs[t.name].get_publisher_count() >= 1 for t in REQUIRED):
-            self.t0 = now
+        if self.t0 is None:
+            silent = self.unpublished()
+            if not silent:
+                self.t0 = now
+            elif now - self.opened > timeout and not self.said_waiting:
+                self.said_waiting = True
+                self.get_logger().warning(f"no publisher on {', '.join(silent)} after {timeout:g} s: waiting for"
+                                          " the flight's nodes (the bag describes them once they are up)")
         for name, client in self.param_clients.items():
             if name in self.described or name in self.missing:
                 continue
@@ -225,13 +234,17 @@ class Recorder(ParamNode):
                                 for k, v in zip(names, values)}
         self.asked.pop(name, None)
 
+    def unpublished(self) -> list[str]:
+        """The topics a flight needs that have no publisher yet."""
+        return [t.name for t in REQUIRED if self.subs[t.name].get_publisher_count() < 1]
+
     def ready_described(self) -> bool:
         return len(self.described) + len(self.missing) == len(self.param_clients)
 
     def ready_to_record(self) -> bool:
         """Every node described and every loop topic matched: declare the topics with the QoS
         their publishers offer, and say so."""
-        if not self.run_set or not all(self.subs[t.name].get_publisher_count() >= 1 for t in REQUIRED):
+        if not self.run_set or self.unpublished():
             return False
         if not self.topics_added:
             for t in T.RECORDED:

@@ -41,8 +41,12 @@ def test_a_live_recorder_bag_holds_the_flights_own_parameters(tmp_path, ros_doma
     kids = Children(tmp_path)
     try:
         kids.start("recorder", [find_executable("recorder"), "--ros-args", "-p", f"recorder.bag_dir:={bag}",
-                                "-p", "recorder.describe_timeout_s:=1.0"])
-        time.sleep(3.0)  # past the timeout, before any node is there
+                                "-p", "recorder.describe_timeout_s:=3.0"])  # 3 requests before a node is missing
+        deadline = time.monotonic() + 60
+        while "recording to" not in kids.log_tail("recorder", 50) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(4.0)  # the recorder up past its timeout, before any node is there
+        assert "no publisher on hfv/state" in kids.log_tail("recorder", 50)  # it says what it waits for
         for name in ("plant", "disturbance_injector", "observer", "controller"):
             extra = ["-p", "lockstep.wait_for:=[controller,disturbance_injector,recorder]"] if name == "plant" else []
             kids.start(name, [find_executable(name), "--ros-args", "--params-file", str(pf), *extra])

@@ -224,12 +224,12 @@ def test_realtime_observer_ends_a_wait_on_its_wall_time_limit_and_when_the_model
         fed.state(h, xs[1][0])
         assert published[1] == want(1, 0.01)
         fed.command(0.03)
-        t0 = time.monotonic()
         fed.state(2 * h, xs[2][0])  # its report is lost, and nothing else comes
-        ex.spin_once(timeout_sec=0.01)
-        assert len(published) == 2  # waiting
-        spin_until(ex, lambda: len(published) == 3, timeout_s=5.0, what="the wait to end")
-        assert time.monotonic() - t0 >= RealtimeSteps.WAIT_LIMIT_S
+        since = node.steps.waiting_since
+        node.steps.expire(since + RealtimeSteps.WAIT_LIMIT_S - 1e-3)
+        assert len(published) == 2  # still waiting just under the limit
+        spin_until(ex, lambda: len(published) == 3, timeout_s=5.0, what="the node's wall timer to end the wait")
+        assert time.monotonic() - since >= RealtimeSteps.WAIT_LIMIT_S
         assert published[2] == want(2, 0.03)  # harsh's actuator model flies the command
         assert node.diag.counts["modelled_elevator"] == 1
         fed.command(-0.01)

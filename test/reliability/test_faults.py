@@ -265,13 +265,27 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     assert theta_err < 0.5
 
 
+def _segments_locked_by(pid: int) -> set[Path]:
+    """The Fast DDS segments (``/dev/shm/fastrtps_<id>`` and its ``_el`` lock; not the ports')
+    whose lock ``pid`` holds: a process's own, whoever else is on its domain (/proc/locks names
+    the holder)."""
+    inodes = set()
+    for line in Path("/proc/locks").read_text().splitlines():
+        f = line.split()
+        if len(f) >= 6 and f[1] == "FLOCK" and f[4] == str(pid):
+            inodes.add(int(f[5].split(":")[-1]))
+    return {q for el in Path("/dev/shm").glob("fastrtps_*_el") if "port" not in el.name and el.stat().st_ino in inodes
+            for q in (el, el.with_name(el.name[:-3]))}
+
+
+@pytest.mark.skipif(not os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp").startswith("rmw_fastrtps"),
+                    reason="Fast DDS's shared memory only")
 def test_the_shared_memory_a_killed_node_leaves_is_cleaned(ros_domain):
     """A process killed by SIGKILL leaves its Fast DDS shared-memory segment in /dev/shm (until
     the next reboot); ``clean_shared_memory`` (run by the runner after a child died by a signal,
     and at the end of the test session) removes it, and leaves alone what a live process holds."""
     from hfv_plant.ros import environment
 
-    shm = Path("/dev/shm")
     code = ("import rclpy, sys, time; rclpy.init(); n = rclpy.create_node('shm_probe');"
             " print('up', flush=True); time.sleep(60)")
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
@@ -279,17 +293,15 @@ def test_the_shared_memory_a_killed_node_leaves_is_cleaned(ros_domain):
     try:
         assert child.stdout.readline().strip() == "up"
         time.sleep(0.5)  # its transports open
-        # the child's own segment: the one it maps (alone on its domain, it maps no other's)
-        maps = Path(f"/proc/{child.pid}/maps").read_text()
-        held = {Path(f).name for f in re.findall(r"(/dev/shm/fastrtps_\w+)", maps) if "port" not in f}
-        assert len(held) == 1, f"the node's segment in /dev/shm (Fast DDS's shared memory): {held}"
-        files = {f for f in (shm / n for n in held) for f in (f, f.with_name(f.name + "_el")) if f.exists()}
-        assert files and environment.clean_shared_memory() is not None
+        files = _segments_locked_by(child.pid)
+        assert len(files) == 2, f"the node's segment and its lock in /dev/shm: {files}"
+        assert environment.clean_shared_memory() is not None
         assert all(f.exists() for f in files), "a live process's segment is left alone"
     finally:
         child.kill()
         child.wait(timeout=10)
-    assert all(f.exists() for f in files), "SIGKILL leaves the segment behind"
+    if not all(f.exists() for f in files):
+        pytest.skip("another session's clean-up took the segment first")  # SIGKILL itself leaves it
     removed = environment.clean_shared_memory()
     assert removed is not None and removed >= 1
     assert not any(f.exists() for f in files)
