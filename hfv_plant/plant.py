@@ -13,6 +13,10 @@ import numpy as np
 from hfv_kernels import K as kernels, rows
 from hfv_plant.integrate import LinearRK4
 from hfv_plant.model import Plant, aero_from_params, inertia_draw, vehicle_from_params
+from hfv_plant.schema import ParameterError
+
+#: The smallest fixed ``iy_ratio`` (the smallest inertia ``delta_iy`` can draw).
+IY_RATIO_MIN = 0.1
 
 
 def period_ns(rate_hz: float) -> int:
@@ -24,7 +28,10 @@ def build_plant(p: Mapping[str, Any], like: Plant | None = None) -> Plant:
     """Truth plant and nominal model of the run described by ``p``; the nominal model is
     ``like``'s if that plant has the same vehicle and aerodynamics (a batch's runs)."""
     vehicle, aero = vehicle_from_params(p), aero_from_params(p)
-    iy = inertia_draw(vehicle.iy0, p["delta_iy"], p["seed"])
+    ratio = p["iy_ratio"]
+    if 0.0 < ratio < IY_RATIO_MIN:  # the pitch dynamics (1/Iy) then too fast for any usable step
+        raise ParameterError(f"iy_ratio {ratio!r}: allowed 0 (drawn from seed) or {IY_RATIO_MIN:g} to 10")
+    iy = vehicle.iy0 * ratio if ratio > 0 else inertia_draw(vehicle.iy0, p["delta_iy"], p["seed"])
     same = like is not None and like.vehicle == vehicle and like.aero == aero
     return Plant.build(vehicle, aero, iy=iy, delta_mu=math.radians(p["delta_mu_deg"]),
                        nominal=(like.a0, like.b0) if same else None)

@@ -9,6 +9,8 @@ from hfv_plant.sensors import SENSOR_SPECS
 UNCERTAINTY_SPECS = (
     ParamSpec("delta_iy", "double", 0.2, "", "inertia uncertainty: Iy = Iy0 (1 + delta_iy (2r - 1)), r ~ U(0,1) from seed",
               0.0, 0.9),
+    ParamSpec("iy_ratio", "double", 0.0, "", "the truth's inertia Iy/Iy0, fixed: 0.1 to 10 (0: drawn from seed with"
+              " delta_iy, whose largest 0.9 gives 0.1 to 1.9)", 0.0, 10.0),
     ParamSpec("delta_mu_deg", "double", 2.0, "deg", "modelling error: true track inclination mu* = mu_ide + delta_mu",
               -5.0, 5.0),
     ParamSpec("seed", "integer", 0, "", "seed of the run's random draws: the inertia, and the key of the sensor noise", 0, 2 ** 63 - 1),

@@ -206,6 +206,9 @@ def test_bad_values_name_value_and_range(capsys):
     main(["--set", "observer.eps=0", "--duration", "0.1"])
     line = one_line(capsys.readouterr()[1])
     assert "'observer.eps'" in line and "0.0" in line and "> 0" in line
+    assert main(["--set", "iy_ratio=0.05", "--duration", "0.1"]) == 2  # in the descriptor's 0..10, not usable
+    line = one_line(capsys.readouterr()[1])
+    assert "iy_ratio 0.05" in line and "0 (drawn from seed) or 0.1 to 10" in line
 
 
 @pytest.mark.parametrize("text", ["/**:\n  ros__parameters:\n    seed: [1, 2\n", "/**:\n  params:\n    seed: 1\n"])

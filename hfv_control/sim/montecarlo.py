@@ -195,6 +195,8 @@ class Campaign:
         self._assumed: list[tuple[str, Any]] = []
         self._base = {law: self._base_params(law) for law in self.laws}
         self.ranges = self._ranges(explicit)
+        if "delta_iy" in self.vary and self._base[self.laws[0]]["iy_ratio"] > 0:
+            raise ParameterError("--vary delta_iy: iy_ratio fixes every run's inertia (set iy_ratio=0 to draw it)")
         if any(v in self.vary for v in ("elevator_delay_steps", "elevator_bandwidth_rad_s")):
             self._assume_nominal_actuator()
 

@@ -100,7 +100,7 @@ def reference_run(p, n_steps):
     observer = law in ("hybrid", "paper_literal")
     r_ = np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
     rng_r = np.random.default_rng(p["seed"]).random()
-    iy = p["vehicle.iy0_kg_m2"] * (1 + p["delta_iy"] * (2 * rng_r - 1))
+    iy = p["vehicle.iy0_kg_m2"] * (p["iy_ratio"] if p["iy_ratio"] > 0 else 1 + p["delta_iy"] * (2 * rng_r - 1))
     mu_ide = math.radians(p["vehicle.mu_ide_deg"])
     a, b = spec_ab(p, mu_ide + math.radians(p["delta_mu_deg"]), iy)
     a0, b0 = spec_ab(p, mu_ide)

@@ -137,6 +137,7 @@ SCHEME_CASES = [
                                "cascade.dhat_dot_tau_steps": 5.0, "cascade.w_theta": 3.0, "adaptive.r2": 5.0,
                                "x0": [0.01, -0.02, 0.03], "observer.phi": [1.0, 3.0, 0.5]}),
     ("paper_ideal", "adaptive", {"adaptive.p_source": "paper", "aero.cz_de": 1e-4, "aero.cm_ad": -0.1}),
+    ("paper_harsh", "hybrid", {"iy_ratio": 0.8}),  # the inertia fixed, not drawn
 ]
 
 

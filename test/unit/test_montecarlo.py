@@ -529,6 +529,15 @@ def test_variation_refusals(scenario, vary, message):
         Campaign(scenario=scenario, laws=("nominal",), runs=2, vary=vary)
 
 
+def test_a_fixed_inertia_is_not_varied():
+    """``iy_ratio`` fixes the truth's inertia: varying delta_iy over it would fly the same runs."""
+    with pytest.raises(ParameterError, match="iy_ratio fixes every run's inertia"):
+        Campaign(scenario="paper_harsh", laws=("nominal",), runs=2, vary=("delta_iy",), sets=("iy_ratio=0.8",))
+    c = Campaign(scenario="paper_harsh", laws=("nominal",), runs=2, vary=("disturbance_phase",), sets=("iy_ratio=0.8",))
+    res = run_campaign(c, progress="off")
+    assert res["results"]["nominal"]["per_run"]["iy_ratio"] == pytest.approx([0.8, 0.8], rel=1e-15)
+
+
 def test_a_batch_refuses_per_run_actuators_the_law_would_assume():
     """With model.actuator: plant the law would assume each run's own actuator, but a batch has one law."""
     p = SCHEMA.defaults()
