@@ -29,7 +29,7 @@ def build_plant(p: Mapping[str, Any], like: Plant | None = None) -> Plant:
     ``like``'s if that plant has the same vehicle and aerodynamics (a batch's runs)."""
     vehicle, aero = vehicle_from_params(p), aero_from_params(p)
     ratio = p["iy_ratio"]
-    if 0.0 < ratio < IY_RATIO_MIN:  # the pitch dynamics (1/Iy) then too fast for any usable step
+    if 0.0 < ratio < IY_RATIO_MIN:  # below any inertia delta_iy can draw (and 1/Iy without bound)
         raise ParameterError(f"iy_ratio {ratio!r}: allowed 0 (drawn from seed) or {IY_RATIO_MIN:g} to 10")
     iy = vehicle.iy0 * ratio if ratio > 0 else inertia_draw(vehicle.iy0, p["delta_iy"], p["seed"])
     same = like is not None and like.vehicle == vehicle and like.aero == aero
