@@ -42,5 +42,6 @@ class DisturbanceInjector(ParamNode):
         self.pub.send(ns, self.profile(ns * 1e-9))
 
 
-def main(args=None) -> int:
-    return run_node(DisturbanceInjector, args)
+def main(args=None, *, known=None) -> int:
+    """``known``: every parameter name of the graph's nodes (the executable gives the package's)."""
+    return run_node(DisturbanceInjector, args, known=known)

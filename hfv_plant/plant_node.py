@@ -510,5 +510,6 @@ class PlantNode(ParamNode):
             self.finished.set_result(report)
 
 
-def main(args=None) -> int:
-    return run_node(PlantNode, args)
+def main(args=None, *, known=None) -> int:
+    """``known``: every parameter name of the graph's nodes (the executable gives the package's)."""
+    return run_node(PlantNode, args, known=known)

@@ -119,7 +119,8 @@ def test_a_departed_flight_reads_diverged_with_its_numbers_short(capsys, monkeyp
     assert any(m["ess"] is None or m["ess"] > 1.0 for m in score["channels"].values())
     assert all(len(cell) < 12 for line in rows.values() for cell in line.split())
     line = _line(0, 1, scenario, "hybrid", score, 0.1)
-    assert "ts diverged" in line and ("ess -" in line if sets else "ess 2.73e+13" in line)
+    ess = score["channels"]["theta"]["ess"]
+    assert "ts diverged" in line and f"ess {'-' if ess is None else format(ess, '.2e')} rad" in line
 
 
 def test_text_report_without_paper_row(capsys, monkeypatch):

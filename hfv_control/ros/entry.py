@@ -28,19 +28,18 @@ def recorder() -> int:
 
 
 def _plant() -> int:
-    from hfv_plant.plant_node import PlantNode
-    return _lower_node(PlantNode)
+    return _with_package_names("hfv_plant.plant_node")
 
 
 def _disturbance_injector() -> int:
-    from hfv_plant.disturbance_node import DisturbanceInjector
-    return _lower_node(DisturbanceInjector)
+    return _with_package_names("hfv_plant.disturbance_node")
 
 
-def _lower_node(factory) -> int:
+def _with_package_names(module: str) -> int:
+    """``module``'s own ``main``, given every name the package's nodes declare; imported here,
+    after the stop handlers, and not run after a Ctrl-C during the import, as :func:`launch` does."""
+    import importlib
     from hfv_control.core.specs import NODE_PARAMETERS
     from hfv_plant.ros.signals import stop_requested
-    from hfv_plant.ros.spin import run_node
-    if stop_requested():  # a Ctrl-C while the node's module was imported: as launch() does
-        return 0
-    return run_node(factory, known=NODE_PARAMETERS)
+    main = importlib.import_module(module).main
+    return 0 if stop_requested() else main(known=NODE_PARAMETERS)

@@ -88,7 +88,7 @@ def _pm(m: Mapping[str, Any]) -> str:
 
 def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
     """The scorecard as two tables (margins; the realistic flight) and the notes."""
-    from hfv_control.io.report import diverged as departed, render
+    from hfv_control.io.report import diverged as departed, fmt_ts, render
     head1 = ["law", "k range (cont)", "PM deg@rad/s (cont)", "DM ms (cont)", "k range (disc)",
              "PM deg@rad/s (disc)", "DM ms (disc)", "settles to ms", f"DM ms ({card['realistic_scenario']})"]
     head2 = ["law", "theta ts s", "ess rad", "ov %", "settled", "u rms deg", "u' rms deg/s"]
@@ -99,7 +99,7 @@ def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
                       _ms(md["delay_margin_s"]), _ms(c["largest_settling_delay_s"]), _ms(mr["delay_margin_s"])])
         r, s0 = c["realistic"], c["realistic"]["seed0"]
         diverged = departed(s0["ess"])  # no ess or ov shown
-        rows2.append([law, "diverged" if diverged else "not settled" if not s0["settled"] else f"{s0['ts_s']:.2f}",
+        rows2.append([law, fmt_ts(s0["settled"], s0["ts_s"], s0["ess"]).removesuffix(" s"),
                       "-" if diverged else f"{s0['ess']:.2e}",
                       "-" if diverged or s0["ov_pct"] is None else f"{s0['ov_pct']:.2f}",
                       f"{100 * r['settle_rate']:.0f} %", "-" if r["u_rms_deg"] is None else f"{r['u_rms_deg']:.3f}",

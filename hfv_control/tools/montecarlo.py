@@ -79,7 +79,7 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
         w = r["worst"]["overall"]
         ts = fmt_ts(w["settled"], w["ts_s"], w["ess"])
         ov = "-" if w["ov_pct"] is None else f"{fmt_num(w['ov_pct'], '.2f')} %"
-        ess = "- (diverged)" if w["ess"] is None else f"{w['ess']:.2e}"
+        ess = fmt_num(w["ess"], ".2e")  # none: the ts cell says diverged
         print(f"  {law}: seed {w['seed']} (Iy/Iy0 {w['iy_ratio']:.4f}; ts {ts}, ess {ess}, ov {ov})",
               file=out)
         print(f"    {w['command']}", file=out)

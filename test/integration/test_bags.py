@@ -191,9 +191,11 @@ def test_reference_bag_scores_as_the_core_computes():
 def test_a_replay_that_cannot_keep_the_rate_says_so(ros_domain):
     """The reference bag's 2 s (12,007 messages) at 1000x: no machine publishes 6 million messages a
     second, and hfv-replay says at what rate it played instead of implying the one asked."""
+    from hfv_control.ros.player import load_messages
+
     r = subprocess.run([str(BIN / "hfv-replay"), str(REFERENCE_BAG), "--rate", "1000"], capture_output=True,
                        text=True, timeout=120)  # ros_domain: this test's own domain, exported
-    assert r.returncode == 0 and "published 12007 messages" in r.stdout, r.stderr
+    assert r.returncode == 0 and f"published {len(load_messages(str(REFERENCE_BAG)))} messages" in r.stdout, r.stderr
     assert "warning: 2.0 s of the bag took" in r.stderr and "instead of the --rate 1000 asked" in r.stderr
 
 
