@@ -67,7 +67,9 @@ PLANT_NODE_SPECS = (
               "name of the scenario flown (config/<scenario>.yaml sets it): the label of the flight's bags and scores",
               read_only=True),
     ParamSpec("publish_clock", "bool", True, "",
-              "publish /clock (simulation time); one plant per ROS graph may: turn it off on the others"),
+              "publish /clock (simulation time); one plant per ROS graph may: turn it off on the others "
+              "(read-only: the /clock publisher is made, or not, at start, and the clash check follows it)",
+              read_only=True),
     ParamSpec("lockstep.on_timeout", "string", "end", "",
               "when an input is later than step_timeout_s: end the run, or hold the last value and go on",
               choices=("end", "hold")),

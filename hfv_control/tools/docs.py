@@ -33,7 +33,7 @@ GROUPS = (
     ("the laws' actuator model", "observer, controller", MODEL_SPECS),
     ("controller node", "controller", CONTROLLER_NODE_SPECS),
     ("observer", "observer", OBSERVER_SPECS),
-    ("loop", "every node", LOOP_SPECS),
+    ("loop", "plant, disturbance_injector, observer, controller", LOOP_SPECS),
     ("elevator actuator", "plant, observer, controller", ACTUATOR_SPECS),
     ("sensors", "plant", SENSOR_SPECS),
     ("plant node", "plant", PLANT_NODE_SPECS),

@@ -5,6 +5,8 @@
   ``ros2 param describe``, rqt_reconfigure and every descriptor-reading tool show the limits),
   ``additional_constraints`` (the allowed values in words) and ``read_only`` for what cannot
   change mid-flight.
+- A value given at start (``-p``, a parameter file) gets the same coercion before it is
+  declared, since rclpy runs no pre-set callback then.
 - A set request goes through rclpy's three stages: the pre-set callback only *coerces*
   (an integer for a double, as ``ros2 param set /controller cascade.w_theta 4`` sends, or a
   scalar for a 3-vector); rclpy applies the descriptor (type, range, read-only); the on-set
@@ -73,6 +75,7 @@ class ParamNode(Node):
         self.schema = Schema.of(tuple(specs))
         self.p: dict[str, Any] = {}
         for spec in self.schema:
+            self._coerce_override(spec)
             try:
                 value = self.declare_parameter(spec.name, to_ros_value(spec, spec.default), descriptor(spec)).value
                 self.p[spec.name] = spec.validate(value)
@@ -87,6 +90,20 @@ class ParamNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self.diag = Diagnostics(self)
+
+    def _coerce_override(self, spec: ParamSpec) -> None:
+        """Give a start-time value (``-p theta_c_deg:=5``, ``theta_c_deg: 5`` in a parameter file)
+        the declared type, as the pre-set callback does for a live set: rclpy runs no pre-set
+        callback when it declares, and refuses an integer for a double there. rclpy keeps the
+        values given at start in ``_parameter_overrides`` (a name -> Parameter dict, Humble to
+        Jazzy); without it nothing is coerced and rclpy's own refusal stands."""
+        overrides = getattr(self, "_parameter_overrides", None)
+        prm = overrides.get(spec.name) if isinstance(overrides, dict) else None
+        if prm is None or prm.type_ == Parameter.Type.NOT_SET or prm.type_.value == _ROS_TYPE[spec.type]:
+            return
+        value = _coerced(spec, prm.value)
+        if value is not None:
+            overrides[spec.name] = Parameter(spec.name, Parameter.Type(_ROS_TYPE[spec.type]), value)
 
     # -- to override -----------------------------------------------------------------------
     def check_params(self, p: Mapping[str, Any]) -> None:

@@ -100,6 +100,38 @@ def test_integer_for_a_double_is_accepted(ros_domain):
     assert_same_flight(run, node_loop(p, {AT_STEP + 1: {"cascade.w_theta": 4.0}}))
 
 
+def test_integers_given_at_start_are_taken_as_doubles(ros_context, tmp_path):
+    """``theta_c_deg: 5`` in a parameter file, ``-p cascade.w_theta:=4`` on the command line and
+    ``observer.phi: [1, 2, 3]``: what a user writes. rclpy runs no pre-set callback when it
+    declares and would refuse each ("expecting type 'DOUBLE'"); the node takes them as doubles,
+    as a live ``ros2 param set`` is taken. A string for a double is still refused, by name."""
+    from hfv_control.ros import controller_node, observer_node
+    from hfv_plant.schema import ParameterError
+    from rcl_interfaces.msg import ParameterType
+
+    f = tmp_path / "ints.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    theta_c_deg: 5\n    observer.phi: [1, 2, 3]\n")
+    args = ["--ros-args", "--params-file", str(f), "-p", "cascade.w_theta:=4"]
+    node = controller_node.ControllerNode(context=ros_context, enable_rosout=False, cli_args=args)
+    try:
+        assert node.p["theta_c_deg"] == 5.0 and isinstance(node.p["theta_c_deg"], float)
+        assert node.p["cascade.w_theta"] == 4.0 and isinstance(node.p["cascade.w_theta"], float)
+        values = node.get_parameters(["theta_c_deg", "cascade.w_theta"])
+        assert [v.type_.value for v in values] == [ParameterType.PARAMETER_DOUBLE] * 2
+        assert node.r[2] == math.radians(5.0)  # the command it tracks
+    finally:
+        node.destroy_node()
+    node = observer_node.ObserverNode(context=ros_context, enable_rosout=False, cli_args=args)
+    try:
+        assert node.p["observer.phi"] == (1.0, 2.0, 3.0)
+        assert node.get_parameter("observer.phi").type_.value == ParameterType.PARAMETER_DOUBLE_ARRAY
+    finally:
+        node.destroy_node()
+    with pytest.raises(ParameterError, match="theta_c_deg"):
+        controller_node.ControllerNode(context=ros_context, enable_rosout=False,
+                                       cli_args=["--ros-args", "-p", "theta_c_deg:=five"])
+
+
 def test_every_parameter_has_a_descriptor(ros_context):
     """What ``ros2 param describe`` shows: a description (with unit) and the allowed values."""
     from hfv_control.ros import controller_node, observer_node
@@ -124,12 +156,18 @@ def test_every_parameter_has_a_descriptor(ros_context):
                     assert f"[{spec.unit}]" in d.description, where
                 assert d.additional_constraints.startswith("allowed: "), where
                 assert len(d.additional_constraints) > len("allowed: "), where
+                assert d.read_only == spec.read_only, where
                 if spec.low is not None and spec.high is not None and spec.type == "double" \
                         and not (spec.low_open or spec.high_open):
                     assert len(d.floating_point_range) == 1, where
                     assert d.floating_point_range[0].from_value == spec.low, where
             for must in ("mode", "step_timeout_s"):
                 assert must in names
+            if cls is plant_node.PlantNode:
+                # /clock's publisher is made at start: a live set would be taken and do nothing
+                (res,) = node.set_parameters([Parameter("publish_clock", value=False)])
+                assert not res.successful and "read-only" in res.reason, res.reason
+                assert node.get_parameter("publish_clock").value is True and node.pub_clock is not None
         finally:
             node.destroy_node()
     # the tuning a user reaches for is there, with its range
