@@ -28,6 +28,30 @@ def test_launch_file_names_the_four_executables_and_the_default_params_file():
     assert 'glob("launch/*.py")' in setup, "setup.py must install launch/*.py into share/hfv_control/launch"
 
 
+def _calls(tree, func):
+    """The first argument (a string constant) of every call of ``func`` in ``tree``."""
+    return {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
+            and getattr(n.func, "id", getattr(n.func, "attr", None)) == func
+            and n.args and isinstance(n.args[0], ast.Constant)}
+
+
+def test_every_launch_argument_used_is_declared_and_typed_values_stay_typed():
+    """What a Jazzy user types: every ``LaunchConfiguration`` is a declared argument (use_sim_time
+    among them), and the bag's name and use_sim_time go through ``ParameterValue`` with a type:
+    launch_ros reads an untyped substitution as YAML, so ``bag:=20241217`` reached the recorder
+    as an integer, which refused it while the plant waited for it."""
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    used, declared = _calls(tree, "LaunchConfiguration"), _calls(tree, "DeclareLaunchArgument")
+    assert used <= declared, f"used but not declared: {sorted(used - declared)}"
+    assert {"params_file", "namespace", "bag", "publish_clock", "use_sim_time"} <= declared
+    typed = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "ParameterValue"]
+    kinds = {ast.unparse(n.args[0]): ast.unparse(next(k.value for k in n.keywords if k.arg == "value_type"))
+             for n in typed}
+    assert kinds == {"bag": "str", "LaunchConfiguration('use_sim_time')": "bool"}, kinds
+    # a node other than the plant that fails ends the launch (the plant's exit already does)
+    assert "_shutdown_on_error" in {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+
+
 def test_launch_description():
     launch = pytest.importorskip("launch", reason="ROS 2 'launch' is not installed (not on PyPI): needs a Jazzy install")
     if not hasattr(launch, "LaunchDescription"):
@@ -45,4 +69,4 @@ def test_launch_description():
     assert sorted(n.node_executable for n in nodes) == sorted(NODES + ("plant", "recorder"))
     assert all(n.node_package == "hfv_control" for n in nodes)
     args = {a.name: a for a in ld.get_launch_arguments()}
-    assert {"params_file", "namespace", "bag", "publish_clock"} <= set(args)
+    assert {"params_file", "namespace", "bag", "publish_clock", "use_sim_time"} <= set(args)
