@@ -13,8 +13,8 @@
   <license>Apache-2.0</license>
 
   <!-- Every key below was checked against ros/rosdistro (rosdep/python.yaml, jazzy/distribution.yaml).
-       rosbags, mcap, mcap-ros2-support, control (python-control), dask and distributed have no
-       confirmed rosdep key: docs/ros.md gives the pip line. -->
+       rosbags, mcap, mcap-ros2-support, control (python-control), dask, distributed and numba have
+       no rosdep key for Ubuntu 24.04: docs/ros.md gives the pip line. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
@@ -31,8 +31,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- the compiled step (hfv_kernels); Ubuntu 24.04 ships numba 0.59, the venv pins 0.68.1 -->
-  <exec_depend>python3-numba</exec_depend>
+  <!-- numba (the compiled step, hfv_kernels) has no key here on purpose: rosdistro's python3-numba
+       resolves on Ubuntu only for bionic and focal, so on noble (Jazzy) rosdep install would fail
+       on it; requirements-ros.txt installs the tested 0.68.1 (docs/ros.md). -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
