@@ -26,16 +26,31 @@ REPLAYED = tuple(t for t in T.RECORDED if t not in (T.DONE, T.PARAMETER_EVENTS))
 
 
 def load_messages(path: str, topics: Sequence[str] | None = None) -> list[tuple[int, T.Topic, bytes]]:
-    """``(log time ns, topic, bytes)`` of the bag, sorted by log time (stable)."""
+    """``(log time ns, topic, bytes)`` of the bag, sorted by log time (stable). ``topics``: contract
+    names (``hfv/state``, ``/hfv/state``) or the bag's own; one the bag does not have, or that is
+    not replayed, is a BagError naming it and the bag's replayable topics, before anything is read."""
     namespace = read_bag(path).info.get("namespace", "/")  # validates the bag with one clear error
-    wanted = None if not topics else {t.lstrip("/") for t in topics}
-    by_name = {T.absolute(t.name, namespace): t for t in REPLAYED if wanted is None or t.name in wanted}
+    replayed = {T.absolute(t.name, namespace): t for t in REPLAYED}
+    names = {t.name for t in REPLAYED}
+    # a contract name in the bag's namespace, as before; any other name as the bag spells it
+    asked = {n: T.absolute(n.lstrip("/") if n.lstrip("/") in names else n, namespace) for n in topics or ()}
     out = []
     try:
         with Reader(path) as reader:
+            in_bag = {c.topic for c in reader.connections}
+            for n, resolved in asked.items():
+                if resolved not in replayed or resolved not in in_bag:
+                    why = ("not in the bag" if resolved not in in_bag
+                           else "not replayed (it describes the recorded flight)")
+                    raise BagError(f"{path}: topic {n}: {why}; the bag's replayable topics:"
+                                   f" {', '.join(sorted(in_bag & replayed.keys())) or '(none)'}")
+            by_name = {k: t for k, t in replayed.items() if k in in_bag and (not asked or k in asked.values())}
             conns = [c for c in reader.connections if c.topic in by_name]
-            for conn, stamp, raw in reader.messages(connections=conns):
+            # an empty connection list would read every topic: none wanted is none read
+            for conn, stamp, raw in reader.messages(connections=conns) if conns else ():
                 out.append((stamp, by_name[conn.topic], bytes(raw)))
+    except BagError:
+        raise
     except Exception as e:  # noqa: BLE001
         raise BagError(f"{path}: unreadable bag ({type(e).__name__}: {e})") from None
     out.sort(key=lambda m: m[0])

@@ -7,6 +7,7 @@ not wait. ``--topics`` selects topics (default: all recorded ones).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import Sequence
 
@@ -26,8 +27,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     g.add_argument("--as-fast-as-possible", action="store_true")
     ap.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
     args, _ros = ap.parse_known_args(argv)
-    if args.rate <= 0:
-        ap.error(f"--rate must be > 0, got {args.rate}")
+    if not (math.isfinite(args.rate) and args.rate > 0):  # nan <= 0 is False: nan would pace nothing
+        ap.error(f"--rate must be a finite number > 0, got {args.rate}")
     saved = signals.install()
     timing: dict = {}
     try:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import json
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -79,13 +80,22 @@ def retunes_text(results) -> str:
 
 
 def as_csv(results) -> str:
+    """One row a bag and channel, with the labels the table and the notes give (a row is never
+    plainer than the table's): ``parameters_known``, the ``missing_nodes`` (``;``-separated),
+    and the ``disagreements`` and ``retunes`` as the JSON carries them (empty when none)."""
+    def cell(v) -> str:
+        return json.dumps(v, sort_keys=True) if v else ""
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["bag", "scenario", "law", "seed", "complete", "channel", "settled", "ts_s", "ess", "ov_pct"])
+    w.writerow(["bag", "scenario", "law", "seed", "complete", "channel", "settled", "ts_s", "ess", "ov_pct",
+                # the labels last, so the columns before them keep their places
+                "parameters_known", "missing_nodes", "disagreements", "retunes"])
     for r in results:
+        labels = [parameters_known(r), ";".join(r["missing_nodes"]), cell(r.get("disagreements")),
+                  cell(r["retunes"])]
         for ch, m in r["channels"].items():
             w.writerow([r["bag"], r["scenario"], r["law"], r["seed"], r["complete"], ch, m["settled"], m["ts_s"],
-                        m["ess"], m["ov_pct"]])
+                        m["ess"], m["ov_pct"], *labels])
     return buf.getvalue()
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -76,6 +77,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if (args.multiprocess or args.bag) and not args.ros:
         ap.error("--multiprocess and --bag need --ros")
+    if not (math.isfinite(args.timeout) and args.timeout > 0):  # nan compares False: it never times out
+        ap.error(f"--timeout must be a finite number > 0, got {args.timeout}")
     try:
         params = parameters_from_args(args)
         if args.ros:

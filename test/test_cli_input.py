@@ -1,0 +1,125 @@
+"""Bad input to ``hfv-replay`` and ``hfv-sim``: one clear line and status 2 before anything starts;
+and ``hfv-score --format csv`` carries the labels its table gives (parameters not all known)."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hfv_control.io.bag import RUN_KEY, score_bag
+from hfv_control.ros.player import load_messages
+from hfv_control.tools import score
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+REFERENCE_BAG = REPO / "bags" / "reference" / "paper_harsh-hybrid-2s"
+
+
+def run(tool, *argv, timeout=120):
+    return subprocess.run([str(BIN / tool), *map(str, argv)], capture_output=True, text=True, timeout=timeout)
+
+
+def last_line(err):
+    assert "Traceback" not in err, err
+    return err.strip("\n").split("\n")[-1]
+
+
+# --- hfv-replay ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("topic,why", [("/nonexistent", "not in the bag"), ("/hfv/done", "not replayed")])
+def test_replay_a_topic_the_bag_cannot_replay_is_named_with_the_bag_topics(ros_domain, topic, why):
+    r = run("hfv-replay", REFERENCE_BAG, "--topics", "/hfv/state", topic, "--as-fast-as-possible")
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip("\n").split("\n")
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    line = lines[0]
+    assert line.startswith(f"hfv-replay: error: {REFERENCE_BAG}: topic {topic}: {why}"), line
+    assert "unreadable" not in line and "/hfv/state" in line and "/hfv/outputs" in line
+    assert r.stdout == ""
+    # the topics it has still load, and only those
+    assert {t.name for _, t, _ in load_messages(str(REFERENCE_BAG), ["/hfv/state"])} == {"hfv/state"}
+
+
+@pytest.mark.parametrize("rate", ["nan", "inf"])
+def test_replay_rate_must_be_finite_and_positive(ros_domain, rate):
+    r = run("hfv-replay", REFERENCE_BAG, f"--rate={rate}", timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert last_line(r.stderr) == f"hfv-replay: error: --rate must be a finite number > 0, got {float(rate)}"
+    assert "published" not in r.stdout
+
+
+# --- hfv-sim --ros --timeout ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("timeout", ["-1", "0", "nan"])
+def test_sim_timeout_must_be_finite_and_positive_before_any_node_starts(ros_domain, timeout):
+    r = run("hfv-sim", "--ros", f"--timeout={timeout}", "--duration", "0.2", timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert last_line(r.stderr) == f"hfv-sim: error: --timeout must be a finite number > 0, got {float(timeout)}"
+    assert "[plant]" not in r.stderr and r.stdout == ""  # no node ran
+
+
+# --- hfv-score --format csv ----------------------------------------------------------------------
+
+def edited_bag(tmp_path: Path, name: str, edit) -> Path:
+    """A copy of the reference bag whose run description ``edit`` changed (as a reviewer did)."""
+    bag = tmp_path / name
+    shutil.copytree(REFERENCE_BAG, bag)
+    meta_file = bag / "metadata.yaml"
+    meta = yaml.safe_load(meta_file.read_text())
+    custom = meta["rosbag2_bagfile_information"]["custom_data"]
+    info = json.loads(custom[RUN_KEY])
+    edit(info)
+    custom[RUN_KEY] = json.dumps(info, sort_keys=True)
+    meta_file.write_text(yaml.safe_dump(meta))
+    return bag
+
+
+def no_observer(info):
+    del info["nodes"]["/observer"]
+    info["missing_nodes"] = ["/observer"]
+
+
+def differing(info):
+    info["disagreements"] = {"vehicle.mass_kg": {"/controller": 9000.0, "/plant": 9295.44}}
+
+
+def csv_rows(capsys, *bags):
+    rc = score.main([*map(str, bags), "--format", "csv"])
+    out, err = capsys.readouterr()
+    return rc, list(csv.DictReader(io.StringIO(out)))
+
+
+def test_score_csv_labels_a_bag_whose_parameters_are_not_all_known(capsys, tmp_path):
+    missing, differ = edited_bag(tmp_path, "missing", no_observer), edited_bag(tmp_path, "differ", differing)
+    rc, rows = csv_rows(capsys, missing, differ, REFERENCE_BAG)
+    assert rc == 1  # as with the table
+    by_bag = {}
+    for row in rows:
+        by_bag.setdefault(row["bag"], []).append(row)
+    assert all(len(v) == 4 for v in by_bag.values()) and len(by_bag) == 3
+    for row in by_bag[str(missing)]:
+        assert row["parameters_known"] == "False" and row["missing_nodes"] == "/observer"
+        assert row["disagreements"] == "" and row["retunes"] == ""
+    for row in by_bag[str(differ)]:
+        assert row["parameters_known"] == "False" and row["missing_nodes"] == ""
+        assert json.loads(row["disagreements"]) == {"vehicle.mass_kg": {"/controller": 9000.0, "/plant": 9295.44}}
+    for row in by_bag[str(REFERENCE_BAG)]:
+        assert row["parameters_known"] == "True" and row["missing_nodes"] == row["disagreements"] == ""
+    # the table says the same of the same bags
+    assert score.main([str(missing), str(REFERENCE_BAG)]) == 1
+    assert capsys.readouterr()[0].count("hybrid (parameters?)") == 1
+
+
+def test_score_csv_carries_the_retunes(capsys):
+    r = score_bag(REFERENCE_BAG)
+    r["retunes"] = [{"t_s": 0.5, "node": "/controller", "parameter": "cascade.w_theta", "old": 2.0, "new": 3.0}]
+    rows = list(csv.DictReader(io.StringIO(score.as_csv([r]))))
+    assert rows and all(json.loads(row["retunes"]) == r["retunes"] for row in rows)
+    assert all(row["parameters_known"] == "True" for row in rows)  # a retune leaves them known
