@@ -322,7 +322,9 @@ def track_result(st, out):
     """``out = [settled, ts, ess, ov, step]`` (see :data:`SETTLED`; NaN where there is no value):
     ts is the first time after which the error stays within the band, ess the largest error
     in the window, ov the overshoot beyond the command in % of the step; a diverged channel
-    (a non-finite sample) is not settled and has no ess."""
+    (a non-finite sample) is not settled and has no ess. Settled means within the band over
+    the whole window (ess within it), not only at the last sample: a channel that limit-cycles
+    through the band, or enters it in the window, is not settled."""
     step = st[T_STEP]
     out[4] = step
     nan = math.nan
@@ -333,7 +335,7 @@ def track_result(st, out):
     if abs(step) <= 1e-12:
         out[0], out[1], out[3] = NO_STEP, nan, nan
         return
-    if st[T_OUT] != 0.0:
+    if st[T_OUT] != 0.0 or st[T_ESS] > st[T_THR]:
         out[0], out[1] = NOT_SETTLED, nan
     else:
         out[0], out[1] = SETTLED, st[T_TAFTER]

@@ -3,7 +3,10 @@
 Per channel, with ``e = y - r`` and ``step = r - y(0)``:
 
 - ``ts``: the first time after which ``|e| <= band% * |step|`` for the rest of
-  the run; a channel still outside the band at the end is *not settled*
+  the run. A channel is *settled* only if it is within the band over the whole
+  steady-state window (the last ``window`` seconds, where ``ess`` is taken, so a
+  settled channel has ``ess`` within the band); one outside the band anywhere in
+  that window, at the end or passing through (a limit cycle), is *not settled*
   (``settled=False``, ``ts=None``), never a number;
 - ``ess``: ``max |e|`` over the last ``window`` seconds;
 - ``ov``: overshoot beyond the command, in % of the step (0 if none).

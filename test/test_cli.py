@@ -264,7 +264,7 @@ def subprocess_env():
 def test_console_script():
     assert HFV_SIM.exists(), HFV_SIM
     p = subprocess.run([str(HFV_SIM), "--offline", "--scenario", "paper_ideal", "--law", "hybrid",
-                        "--duration", "4", "--json", "-"],
+                        "--duration", "5", "--json", "-"],
                        capture_output=True, text=True, timeout=120, env=subprocess_env())
     assert p.returncode == 0, p.stderr
     res = strict_json(p.stdout)

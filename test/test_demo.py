@@ -22,7 +22,7 @@ def test_offline_demo_prints_the_core_numbers(capsys):
     card = out.split("Scorecard")[1]
     assert re.search(r"nominal\s+0\.43\.\.inf\s+55\.9@10\.9\s+89\.54\s+0\.43\.\.192\s+55\.6@10\.9\s+89\.04\s+87\.00",
                      card), card
-    assert re.search(r"indi_observer\s+not settled\s+7\.11e-03\s+14\.24\s+68 %", card), card
+    assert re.search(r"indi_observer\s+not settled\s+7\.11e-03\s+14\.24\s+0 %", card), card
 
 
 @pytest.mark.parametrize("args, message", [(["--laws", "hybrid,pid"], "unknown pid"),

@@ -53,6 +53,38 @@ def test_leaving_the_band_at_the_end_is_not_settled():
     assert m.ess == pytest.approx(1.0 - 0.5 * 18.0 / 20.0, rel=1e-9)
 
 
+def test_a_limit_cycle_through_the_band_is_not_settled_whatever_its_last_sample():
+    """A channel swinging through the band (5 % of the step, the band 2 %) is inside it at
+    t = 20 s, where the sine crosses zero: inside at the last sample, it was counted as settled
+    at 20.00 s before (paper_realistic's limit-cycling flights, 68 % of indi_observer's seeds)."""
+    y = 1.0 - np.exp(-3.0 * T) + 0.05 * np.sin(2.0 * np.pi * T) * (T > 5.0)
+    assert abs(y[-1] - 1.0) <= 0.02  # the last sample is inside the band
+    m = channel_metrics(T, y, 1.0)
+    assert m.settled is False and m.ts_s is None
+    assert m.ess == pytest.approx(0.05, rel=1e-3)  # the window's largest error: 2.5 x the band
+
+
+@pytest.mark.parametrize("enters_s,settled", [(17.5, True), (18.5, False), (19.999, False)])
+def test_settled_means_within_the_band_over_the_whole_steady_state_window(enters_s, settled):
+    """The window is the last 2 s (metrics.ess_window_s): a channel that enters the band for good
+    at 17.5 s settles there; one that enters at 18.5 s, or only at the last sample, has not been
+    shown to stay (its ess, taken over the window, is outside the band)."""
+    y = np.where(T < enters_s, 0.9, 1.0)
+    m = channel_metrics(T, y, 1.0, window_s=2.0)
+    assert m.settled is settled
+    if settled:
+        assert m.ts_s == brute_force_ts(T, y - 1.0, 0.02) and m.ess == 0.0
+    else:
+        assert m.ts_s is None and m.ess == pytest.approx(0.1)
+
+
+def test_a_window_as_long_as_the_run_is_never_settled():
+    """A 2 s window over a 2 s flight holds the initial error (the whole step): not settled."""
+    t = T[:2001]
+    m = channel_metrics(t, 1.0 - np.exp(-5.0 * t), 1.0, window_s=2.0)
+    assert m.settled is False and m.ess == 1.0
+
+
 def test_ts_is_after_the_last_excursion():
     y = 1.0 - np.exp(-3.0 * T)
     y[(T > 9.0) & (T < 9.5)] = 0.9  # a temporary excursion out of the band

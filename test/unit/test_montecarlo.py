@@ -169,7 +169,7 @@ def test_rerun_command_reproduces_the_run():
 
 
 def test_statistics():
-    c = Campaign(laws=("nominal", "hybrid"), runs=8, vary=("delta_iy", "delta_mu_deg"), sets=("duration_s=3.0",))
+    c = Campaign(laws=("nominal", "hybrid"), runs=8, vary=("delta_iy", "delta_mu_deg"), sets=("duration_s=5.0",))
     res = run_campaign(c, progress="off")
     for law, r in res["results"].items():
         pr = r["per_run"]
