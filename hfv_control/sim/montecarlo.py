@@ -38,6 +38,11 @@ law). Each run is computed alone, so neither
 The sensor noise is keyed by a run's ``seed``: ``S + i`` when ``delta_iy`` is varied, else
 ``S`` for every run, so ``--vary sensor_noise`` without ``delta_iy`` scales one noise
 realisation instead of drawing a new one per run.
+
+A run whose theta diverged (no ess, or one above 1 rad: ``hfv_control.io.report.DIVERGED_RAD``)
+is counted (``diverged_rate``, the table's "diverged" column), is the law's worst run, and is
+left out of the statistics of ess, ov and the activity, whose worst then reads "diverged":
+statistics of the runs that stayed are never shown as the campaign's worst.
 """
 from __future__ import annotations
 
@@ -54,6 +59,7 @@ from tqdm import tqdm
 
 from hfv_plant.schema import ParameterError, parse_assignment
 
+from hfv_control.io.report import DIVERGED_RAD
 from hfv_control.sim.offline import ACTUATOR_KEYS
 from hfv_control.sim.scenarios import SCENARIOS, run_parameters
 from hfv_control.core.laws import LAWS
@@ -619,9 +625,17 @@ def margin_ratio(settled: np.ndarray, ts: np.ndarray, ess: np.ndarray, ov: np.nd
     return np.where(settled, np.maximum(r, np.nan_to_num(ts, nan=0.0) / MARGINS["ts_s"]), np.inf)
 
 
+def departed(ess: np.ndarray) -> np.ndarray:
+    """Per run: theta diverged (its ess non-finite or above ``DIVERGED_RAD``, as every table says)."""
+    return ~np.isfinite(ess) | (ess > DIVERGED_RAD)
+
+
 def worst_run(settled: np.ndarray, ts: np.ndarray, ess: np.ndarray, ov: np.ndarray) -> int:
-    """Index of the worst run: an unsettled one if any (then the largest ess/ov
-    margin ratio), else the largest margin ratio of ts, ess and ov."""
+    """Index of the worst run: a diverged one if any (the first), else an unsettled one (the
+    largest ess/ov margin ratio), else the largest margin ratio of ts, ess and ov."""
+    div = departed(ess)
+    if div.any():
+        return int(np.flatnonzero(div)[0])
     r_nots = np.maximum(ess / MARGINS["ess"], np.nan_to_num(ov, nan=0.0) / MARGINS["ov_pct"])
     if not settled.all():
         idx = np.flatnonzero(~settled)
@@ -652,16 +666,22 @@ def summarise(c: Campaign, columns: Mapping[str, Mapping[str, np.ndarray]], *, e
         cat = columns[law]
         settled, ts, ess, ov = cat["settled"], cat["ts_s"], cat["ess"], cat["ov_pct"]
         ratio = margin_ratio(settled, ts, ess, ov)
-        # a run that diverged has no ess (NaN): the statistics are over the others, its row says None
-        stats = {"ts_s": _stats(ts[settled]), "ess": _stats(ess[np.isfinite(ess)]), "ov_pct": _stats(ov[np.isfinite(ov)])}
+        # a run that diverged (no ess, or above 1 rad) is counted, and left out of the statistics of
+        # ess and ov, whose worst is then "diverged" (None), never the worst of the others
+        div = departed(ess)
+        kept = ~div
+        stats = {"ts_s": _stats(ts[settled]), "ess": _stats(ess[kept]), "ov_pct": _stats(ov[kept & np.isfinite(ov)])}
         for m in ACTIVITY:
-            stats[m] = _stats(cat[m][np.isfinite(cat[m])])
+            stats[m] = _stats(cat[m][kept & np.isfinite(cat[m])])
         if not settled.all():
             stats["ts_s"]["worst"] = None  # "not settled"
+        if div.any():
+            for m in ("ess", "ov_pct", *ACTIVITY):
+                stats[m]["worst"] = None  # "diverged"
         worst: dict[str, Any] = {}
         for m in (*METRICS, *ACTIVITY):
-            if m == "ts_s" and not settled.all():
-                i = worst_run(settled, ts, ess, ov)  # the worst of the unsettled runs
+            if (m == "ts_s" and not settled.all()) or (m != "ts_s" and div.any()):
+                i = worst_run(settled, ts, ess, ov)  # the worst of the unsettled (or diverged) runs
             else:
                 v = np.where(np.isfinite(cat[m]), cat[m], -np.inf)
                 i = int(np.argmax(v))
@@ -676,6 +696,7 @@ def summarise(c: Campaign, columns: Mapping[str, Mapping[str, np.ndarray]], *, e
                             "command": shlex.join(c.rerun_command(law, iw))}
         out["results"][law] = {
             "settle_rate": float(settled.mean()),
+            "diverged_rate": float(div.mean()),
             "in_margins_rate": float(np.mean(ratio <= 1.0)),
             "stats": stats,
             "worst": worst,

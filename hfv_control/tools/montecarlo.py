@@ -16,7 +16,7 @@ from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.laws import LAWS
-from hfv_control.io.report import fmt_num, fmt_ts, render, write_json
+from hfv_control.io.report import DIVERGED_RAD, fmt_num, fmt_ts, render, write_json
 from hfv_control.sim.montecarlo import (ACTIVITY, BACKENDS, DEFAULT_CHUNK, DEFAULT_LAWS, DEFAULT_VARY, METRIC_LABELS,
                                         METRICS,
                                         VARIATIONS, Campaign, run_campaign)
@@ -32,9 +32,10 @@ def _cell(metric: str, v) -> str:
 
 def table(res: Mapping, *, markdown: bool = False) -> str:
     """The per-law table: one row per law and metric (theta's), then the elevator's activity."""
-    head = ["law", "settled", "in spec", "metric", "mean", "p5", "p50", "p95", "worst", "worst seed"]
+    head = ["law", "settled", "diverged", "in spec", "metric", "mean", "p5", "p50", "p95", "worst", "worst seed"]
     rows = []
     for law, r in res["results"].items():
+        div = r.get("diverged_rate")  # None: a result written before diverged runs were counted
         for j, m in enumerate((*METRICS, *ACTIVITY)):
             if m not in r["stats"]:  # a result written before activity was reported
                 continue
@@ -42,12 +43,15 @@ def table(res: Mapping, *, markdown: bool = False) -> str:
             worst = _cell(m, st["worst"])
             if m == "ts_s" and r["settle_rate"] < 1.0:
                 worst = "not settled"
+            if m != "ts_s" and div:
+                worst = "diverged"
             first = j == 0
             rows.append([law if first else "", f"{100 * r['settle_rate']:.1f} %" if first else "",
+                         ("?" if div is None else f"{100 * div:.1f} %") if first else "",
                          f"{100 * r['in_margins_rate']:.1f} %" if first else "", METRIC_LABELS[m],
                          _cell(m, st["mean"]), _cell(m, st["p5"]), _cell(m, st["p50"]), _cell(m, st["p95"]),
                          worst, str(r["worst"][m]["seed"])])
-    return render(head, rows, left=(0, 3), markdown=markdown)
+    return render(head, rows, left=(0, 4), markdown=markdown)
 
 
 def header(res: Mapping) -> str:
@@ -67,14 +71,16 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
     print(table(res, markdown=markdown), file=out)
     print(file=out)
     m = res["margins"]
-    print(f"theta's ts, ess, ov; ts statistics are over the settled runs; 'in spec' = ts <= {m['ts_s']:g} s,"
+    print(f"theta's ts, ess, ov; ts statistics are over the settled runs, ess, ov and the activity over those"
+          f" that did not diverge (ess above {DIVERGED_RAD:g} rad, or none); 'in spec' = ts <= {m['ts_s']:g} s,"
           f" ess <= {m['ess']:g} rad and ov <= {m['ov_pct']:g} % (docs/design.md, metrics). u, u': RMS of the"
           f" elevator flown and of its rate over the flight.", file=out)
     if res.get("ranges"):
         print("ranges: " + ", ".join(f"{k} {lo:g}..{hi:g}" for k, (lo, hi) in res["ranges"].items()), file=out)
     if res.get("assumed_actuator"):
         print("the laws assume the scenario's nominal actuator (model.actuator: custom), the truth varies", file=out)
-    print("worst run of each law (unsettled first, else the largest of ts/3 s, ess/1.5e-3 rad, ov/3 %):", file=out)
+    print("worst run of each law (diverged first, then unsettled, else the largest of ts/3 s, ess/1.5e-3 rad,"
+          " ov/3 %):", file=out)
     for law, r in res["results"].items():
         w = r["worst"]["overall"]
         ts = fmt_ts(w["settled"], w["ts_s"], w["ess"])

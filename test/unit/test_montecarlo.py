@@ -192,6 +192,27 @@ def test_statistics():
     assert montecarlo.table(res, markdown=True).startswith("| law |")
 
 
+def test_diverged_runs_are_counted_and_never_hidden_behind_the_others_statistics():
+    """hybrid at 120 Hz with a 90 % inertia spread: most runs depart. Their ess is None (or above
+    1 rad); before, the statistics were taken over the others and their worst (1.54e-3 rad) was
+    shown as the campaign's worst, with no count of the diverged runs."""
+    c = Campaign(laws=("hybrid",), runs=10, vary=("delta_iy",), sets=("control_rate_hz=120", "delta_iy=0.9"))
+    res = run_campaign(c, progress="off")
+    r = res["results"]["hybrid"]
+    ess = r["per_run"]["ess"]
+    div = [e is None or e > 1.0 for e in ess]
+    assert 0 < sum(div) < len(div)  # the case: some diverge, some do not
+    assert r["diverged_rate"] == sum(div) / len(div)
+    kept = [e for e, d in zip(ess, div) if not d]
+    assert r["stats"]["ess"]["mean"] == pytest.approx(np.mean(kept))
+    assert r["stats"]["ess"]["worst"] is None and r["stats"]["ov_pct"]["worst"] is None
+    assert div[r["worst"]["overall"]["run"]] and div[r["worst"]["ess"]["run"]]
+    text = montecarlo.table(res)
+    row = next(line for line in text.splitlines() if line.startswith("hybrid"))
+    assert f"{100 * sum(div) / len(div):.1f} %" in row
+    assert text.count("diverged") >= 1 + 4  # the column's head, and the worst of ess, ov and the activity
+
+
 def test_deterministic_across_workers_and_chunks():
     kw = dict(laws=("hybrid", "indi_observer"), runs=6, seed=5, vary=ALL, sets=("duration_s=0.6",))
     one = run_campaign(Campaign(chunk_size=2, **kw), workers=1, progress="off")
