@@ -187,6 +187,9 @@ BAD = [
     (["--duration", "0"], "duration_s"),
     (["--set", "cascade.w_theta"], "cascade.w_theta"),
     (["--law", "paper_literal", "--set", "adaptive.p_source=lyapunov"], "Hurwitz"),
+    # in range, but no law can be built: no elevator authority (a traceback before)
+    (["--set", "aero.cm_de=0"], "elevator pitch authority"),
+    (["--law", "indi", "--set", "aero.cm_de=0"], "elevator pitch authority"),
 ]
 
 

@@ -62,6 +62,7 @@ import numpy as np
 
 from hfv_control.core.inversion import AffineInversion, Cascade
 from hfv_kernels import K, rows
+from hfv_control.core.adaptive import LawError
 from hfv_control.core.base import ControllerBase
 
 
@@ -102,7 +103,8 @@ class IndiController(ControllerBase):
         if self.spec.inversion != "indi":
             raise ValueError(f"law {p['law']!r} is not an indi law")
         if b0[1] == 0.0:
-            raise ValueError("INDI needs B0[1] != 0 (no elevator pitch authority)")
+            raise LawError("INDI needs B0[1] != 0: the nominal model has no elevator pitch authority"
+                           " (aero.cm_de, or a vehicle whose dynamic pressure rounds it to 0)")
         tau_f = p["indi.filter_tau_s"]
         self.filter_tau = tau_f
         self.filter_gain = self.h / (tau_f + self.h)

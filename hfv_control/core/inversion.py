@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from hfv_kernels import K, rows
+from hfv_control.core.adaptive import LawError
 
 
 class AffineInversion:
@@ -51,7 +52,8 @@ class Cascade(AffineInversion):
 
     def __init__(self, a0: np.ndarray, b0: np.ndarray, *, w_theta: float, w_q: float):
         if b0[1] == 0.0:
-            raise ValueError("cascade NDI needs B0[1] != 0 (no elevator pitch authority)")
+            raise LawError("cascade NDI needs B0[1] != 0: the nominal model has no elevator pitch authority"
+                           " (aero.cm_de, or a vehicle whose dynamic pressure rounds it to 0)")
         wt, wq = w_theta, w_q
         b1 = b0[1]
         super().__init__(
