@@ -123,3 +123,20 @@ def test_score_csv_carries_the_retunes(capsys):
     rows = list(csv.DictReader(io.StringIO(score.as_csv([r]))))
     assert rows and all(json.loads(row["retunes"]) == r["retunes"] for row in rows)
     assert all(row["parameters_known"] == "True" for row in rows)  # a retune leaves them known
+
+
+# --- hfv-analyze --adaptation final of a flight that diverged -----------------------------------
+
+def test_analyze_final_adaptation_of_a_departed_flight_is_labelled_or_refused():
+    """At 120 Hz the hybrid flight goes non-finite: its final Theta is no loop (a LinAlgError
+    traceback before; now one line, status 1). With a 100x disturbance it departs with a finite,
+    projected Theta: the margins are printed with a note that the flight diverged (before, as if
+    the adaptation had converged)."""
+    r = run("hfv-analyze", "--scenario", "paper_harsh", "--law", "hybrid", "--adaptation", "final",
+            "--set", "control_rate_hz=120")
+    assert r.returncode == 1 and r.stdout == "", r.stderr
+    assert "diverged" in last_line(r.stderr) and "not finite" in last_line(r.stderr)
+    r = run("hfv-analyze", "--scenario", "paper_harsh", "--law", "hybrid", "--adaptation", "final",
+            "--set", "disturbance_scale=100")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().split("\n")[-1].startswith("note: hybrid: the offline flight diverged"), r.stdout

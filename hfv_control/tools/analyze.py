@@ -6,6 +6,7 @@ prints a table (or JSON) and draws the Bode and Nyquist sheet.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import Any, Sequence
 
@@ -38,13 +39,25 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def final_adaptation(p) -> tuple | None:
-    """``(Theta1, Theta2)`` at the end of ``p``'s offline flight (None for a law that does not adapt)."""
+def final_adaptation(p) -> tuple[tuple | None, str | None]:
+    """``((Theta1, Theta2), note)`` at the end of ``p``'s offline flight (``(None, None)`` for a law
+    that does not adapt). A flight that diverged gets a note (its Theta is where the projection
+    held the adaptation while the flight departed, not what it converged to); one whose Theta is
+    not finite is refused (RuntimeError): there is no loop to analyse."""
     if not LAWS[p["law"]].adaptive:
-        return None
+        return None, None
+    from hfv_control.io.report import diverged
     from hfv_control.sim.offline import simulate
     run = simulate(p)
-    return [float(v) for v in run.theta1[-1].reshape(-1)[:3]], float(run.theta2[-1])
+    theta = [float(v) for v in run.theta1[-1].reshape(-1)[:3]], float(run.theta2[-1])
+    ess = run.score()["channels"]["theta"]["ess"]
+    how = "not finite" if ess is None else f"{ess:.3g} rad"
+    if not all(math.isfinite(v) for v in (*theta[0], theta[1])):
+        raise RuntimeError(f"law {p['law']}: the offline flight diverged (theta's ess {how}) and its final Theta is"
+                           f" not finite: no loop to analyse; use --adaptation initial")
+    note = (f"{p['law']}: the offline flight diverged (theta's ess {how}): its final Theta is where the"
+            f" projection held the adaptation as it departed") if diverged(ess) else None
+    return theta, note
 
 
 def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
@@ -158,12 +171,15 @@ def _main(argv: Sequence[str] | None = None) -> int:
     laws = tuple(LAWS) if args.law == "all" else (args.law,)
     results: dict[str, dict[str, dict[str, Any]]] = {}
     loops: dict[str, dict[str, Any]] = {}
+    notes: list[str] = []
     try:
         if args.law != "all" and args.law not in LAWS:
             raise ParameterError(f"--law {args.law}: allowed one of {', '.join(LAWS)}, or all")
         for law in laws:
             p = parameters_from(args, law=law)
-            theta = final_adaptation(p) if args.adaptation == "final" else None
+            theta, note = final_adaptation(p) if args.adaptation == "final" else (None, None)
+            if note:
+                notes.append(note)
             results[law] = {d: analysis.analyze(p, d, theta=theta) for d in domains}
             if args.plot:
                 loops[law] = {d: analysis.build_loop(p, d, theta=theta).open_loop for d in domains
@@ -189,6 +205,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
         frozen = "Theta1 = 0, Theta2 = 1" if args.adaptation == "initial" else "Theta as the offline flight ends"
         print(f"scenario {args.scenario}: loop broken at the elevator, {frozen}")
         print(table(results))
+        for note in notes:
+            print(f"note: {note}")
     return 0
 
 
