@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -140,3 +141,42 @@ def test_analyze_final_adaptation_of_a_departed_flight_is_labelled_or_refused():
             "--set", "disturbance_scale=100")
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().split("\n")[-1].startswith("note: hybrid: the offline flight diverged"), r.stdout
+
+
+# --- the paper's rows, and summaries that cannot mislead -------------------------------------------
+
+def sim_out(capsys, *argv):
+    from hfv_control.tools.sim import main
+    assert main(["--offline", *argv]) == 0
+    return capsys.readouterr().out
+
+
+def test_the_papers_row_goes_only_beside_the_scenario_as_configured(capsys, tmp_path):
+    """With the disturbance off, hybrid "beat" the paper by four orders of magnitude beside its
+    row; a changed parameter makes another flight: the row is withheld, the note names it, and the
+    JSON says what was changed (nothing for the scenario as configured, whatever the seed)."""
+    out = sim_out(capsys, "--set", "disturbance_scale=0", "--set", "elevator_delay_steps=3",
+                  "--json", str(tmp_path / "a.json"))
+    assert "  paper  " not in out
+    assert "not beside flights with disturbance_scale, elevator_delay_steps changed" in out
+    assert json.loads((tmp_path / "a.json").read_text())["changed_from_scenario"] == [
+        "disturbance_scale", "elevator_delay_steps"]
+    out = sim_out(capsys, "--seed", "3", "--json", str(tmp_path / "b.json"))
+    assert "  paper  " in out and "changed)" not in out
+    assert json.loads((tmp_path / "b.json").read_text())["changed_from_scenario"] == []
+
+
+def test_a_summary_with_no_step_says_so_or_that_the_flight_diverged(capsys):
+    """theta_c = 0 leaves no scored channel with a step: the summary read "not settled" even for a
+    flight whose every channel diverged (1 Hz)."""
+    out = sim_out(capsys, "--set", "theta_c_deg=0", "--set", "control_rate_hz=1")
+    assert re.search(r"paper_harsh\s+hybrid\s+ours\s+diverged\s", out), out
+    out = sim_out(capsys, "--set", "theta_c_deg=0", "--duration", "5")
+    assert re.search(r"paper_harsh\s+hybrid\s+ours\s+no step\s", out), out
+
+
+def test_a_flight_no_longer_than_the_window_is_said_to_be_unable_to_settle(capsys):
+    out = sim_out(capsys, "--duration", "2")
+    assert "theta    not settled" in out
+    assert "(a 2 s flight cannot settle with a 2 s steady-state window, metrics.ess_window_s" in out
+    assert "cannot settle" not in sim_out(capsys, "--duration", "2", "--set", "metrics.ess_window_s=1")

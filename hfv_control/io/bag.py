@@ -26,6 +26,7 @@ from rosbags.typesys import Stores, get_typestore
 from hfv_plant import metrics
 from hfv_plant import topics as T
 from hfv_plant.topics import Topic
+from hfv_control.sim.scenarios import changed_from_scenario
 
 #: The custom-metadata key of the run description.
 RUN_KEY = "hfv_control.run"
@@ -323,7 +324,8 @@ def score_bag(path: str | Path, *, metrics_params: Mapping[str, Any] | None = No
         scored["summary"]["all_settled"] = False
     info = f.info
     return {"bag": str(path), "scenario": info.get("scenario"), "law": info.get("law"), "seed": info.get("seed"),
-            "duration_s": p.get("duration_s"), "rate_hz": p.get("control_rate_hz"), **whole,
+            "duration_s": p.get("duration_s"), "rate_hz": p.get("control_rate_hz"),
+            "changed_from_scenario": changed_from_scenario(p), "ess_window_s": mp["metrics.ess_window_s"], **whole,
             "scored_on": T.STATE_TRUE.name if f.counts[T.STATE_TRUE.name] else T.STATE.name, "command_rad": [float(v) for v in r], "retunes": f.retunes,
             "missing_nodes": info.get("missing_nodes", []), "disagreements": info.get("disagreements", {}), **scored}
 

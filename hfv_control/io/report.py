@@ -84,9 +84,14 @@ def channel_table(result: Mapping) -> str:
     return render(["channel", "ts", "ess (rad)", "ov"], rows)
 
 
-def _summary_cells(s: Mapping) -> list[str]:
-    ts_max = ("diverged" if s["channels"] and diverged(s["ess_max"]) else
-              "not settled" if not s["all_settled"] else f"{s['ts_max_s']:.2f}")
+def _summary_cells(s: Mapping, channels: Mapping | None = None) -> list[str]:
+    """``s``: a run's summary; ``channels``: its channels' metrics, which say whether a run with no
+    scored step (theta_c = 0, metrics.channels = []) diverged anyway."""
+    if not s["channels"]:  # nothing scored settles or not: the run may still have departed
+        ts_max = "diverged" if any(diverged(m.get("ess")) for m in (channels or {}).values()) else "no step"
+    else:
+        ts_max = ("diverged" if diverged(s["ess_max"]) else
+                  "not settled" if not s["all_settled"] else f"{s['ts_max_s']:.2f}")
     return [ts_max, fmt_num(s["ts_min_s"], ".2f"), fmt_num(s["ess_max"], ".1e"), fmt_num(s["ess_min"], ".1e"),
             fmt_num(s["ov_max_pct"], ".2f"), fmt_num(s["ov_min_pct"], ".2f")]
 
@@ -107,19 +112,32 @@ PAPER_DURATION_S = 20.0
 
 
 def comparison_table(results: Iterable[Mapping], *, markdown: bool = False) -> str:
-    """Table-3/4 style: per run, our summary then the paper's matching row (for a flight as long
-    as the paper's; a note says when one was left out)."""
-    rows, other = [], set()
+    """Table-3/4 style: per run, our summary then the paper's matching row, for a flight of the
+    scenario as configured and as long as the paper's (a note says when one was left out: a run
+    with parameters changed from its scenario's, ``changed_from_scenario``, is another flight)."""
+    rows, other, changed, short = [], set(), set(), set()
     for r in results:
-        rows.append([r["scenario"], r["law"], "ours"] + _summary_cells(r["summary"]))
+        d, w = r.get("duration_s"), r.get("ess_window_s")
+        if d is not None and w is not None and d <= w:
+            short.add((d, w))
+        rows.append([r["scenario"], r["law"], "ours"] + _summary_cells(r["summary"], r.get("channels")))
         paper = paper_row(r["scenario"], r["law"])
-        if paper is not None and r.get("duration_s") not in (None, PAPER_DURATION_S):
+        if paper is not None and r.get("changed_from_scenario"):
+            changed.update(r["changed_from_scenario"])
+        elif paper is not None and r.get("duration_s") not in (None, PAPER_DURATION_S):
             other.add(r["duration_s"])
         elif paper is not None:
             rows.append(["", "", "paper"] + _paper_cells(paper))
     table = render(["scenario", "law", ""] + HEADERS, rows, left=3, markdown=markdown)
+    sep = "\n\n" if markdown else "\n"
     if other:
-        table += ("\n\n" if markdown else "\n") + (
-            f"(the paper's rows go beside {PAPER_DURATION_S:g} s flights, as the paper's;"
-            f" not beside these of {', '.join(f'{d:g}' for d in sorted(other))} s)")
+        table += sep + (f"(the paper's rows go beside {PAPER_DURATION_S:g} s flights, as the paper's;"
+                        f" not beside these of {', '.join(f'{d:g}' for d in sorted(other))} s)")
+    for d, w in sorted(short):
+        table += sep + (f"(a {d:g} s flight cannot settle with a {w:g} s steady-state window, metrics.ess_window_s:"
+                        f" the window holds the initial error)")
+    if changed:
+        names = sorted(changed)
+        table += sep + (f"(the paper's rows go beside its scenarios as configured; not beside flights with "
+                        f"{', '.join(names[:6])}{', ...' if len(names) > 6 else ''} changed)")
     return table

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from hfv_plant.schema import ParameterError, load_params_file
+from hfv_plant.specs import CONTROLLER_NODE_SPECS, LOOP_SPECS, PLANT_NODE_SPECS
 
 from hfv_control.core.specs import SCHEMA
 
@@ -61,6 +62,33 @@ def run_parameters(scenario: str, *, law: str | None = None, params_files: Itera
     p = SCHEMA.resolve(dict(items), base=p)
     check_consistency(p)
     return p
+
+
+#: What a run may set apart from its scenario's file and still be that scenario's flight, the one
+#: the paper's rows describe: which law and seed, and its length (judged apart: a paper row goes
+#: only beside a 20 s flight, hfv_control.io.report.PAPER_DURATION_S).
+#: How the nodes ran it (lockstep or realtime, timeouts, who waits for whom, /clock) is not the
+#: flight either.
+NOT_THE_SCENARIO = frozenset({"scenario", "law", "seed", "duration_s"}) | frozenset(
+    s.name for s in (*LOOP_SPECS, *PLANT_NODE_SPECS, *CONTROLLER_NODE_SPECS))
+
+
+def changed_from_scenario(p: Mapping[str, Any]) -> list[str] | None:
+    """The parameters of ``p`` whose value differs from its scenario's (``config/<scenario>.yaml``
+    with its law), sorted; None when ``p`` names no known scenario or law. Names the schema does
+    not know (a node's own) are not compared."""
+    scenario, law = p.get("scenario"), p.get("law")
+    if scenario not in SCENARIOS or not isinstance(law, str):
+        return None
+    try:
+        base = run_parameters(scenario, law=law)
+    except ParameterError:
+        return None
+
+    def norm(v: Any) -> Any:
+        return tuple(norm(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+    return sorted(k for k, v in p.items() if k in base and k not in NOT_THE_SCENARIO and norm(v) != norm(base[k]))
 
 
 def check_consistency(p: Mapping[str, Any]) -> None:

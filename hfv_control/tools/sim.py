@@ -15,6 +15,7 @@ from hfv_plant.schema import ParameterError
 from hfv_control.core.adaptive import LawError
 from hfv_control.tools.common import add_scenario_arguments, console, parameters_from
 from hfv_control.io.report import channel_table, comparison_table, paper_row, write_json
+from hfv_control.sim.scenarios import changed_from_scenario
 
 CSV_HEADER = ("t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2", "u_applied")
 
@@ -49,7 +50,8 @@ def result_dict(run) -> dict:
     p = run.params
     scored = run.score()
     return {"scenario": p["scenario"], "law": p["law"], "seed": p["seed"], "iy_ratio": run.iy_ratio,
-            "duration_s": p["duration_s"], "rate_hz": p["control_rate_hz"], **scored}
+            "duration_s": p["duration_s"], "rate_hz": p["control_rate_hz"],
+            "changed_from_scenario": changed_from_scenario(p), "ess_window_s": p["metrics.ess_window_s"], **scored}
 
 
 def write_csv(path: str, run) -> None:
