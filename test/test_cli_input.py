@@ -180,3 +180,20 @@ def test_a_flight_no_longer_than_the_window_is_said_to_be_unable_to_settle(capsy
     assert "theta    not settled" in out
     assert "(a 2 s flight cannot settle with a 2 s steady-state window, metrics.ess_window_s" in out
     assert "cannot settle" not in sim_out(capsys, "--duration", "2", "--set", "metrics.ess_window_s=1")
+
+
+def test_a_recording_larger_than_the_memory_is_refused_before_it_is_made(capsys, monkeypatch):
+    """duration_s = 1e6 is in range, and its 1e9 recorded steps got the process killed; the need
+    is computed from the records' size (21 doubles a step, twice for what is derived from them)
+    and set against the memory available, here pretended to be 1 GiB."""
+    from hfv_control.sim import flight
+    from hfv_control.tools.sim import main
+    monkeypatch.setattr(flight, "available_memory", lambda: 2 ** 30)
+    steps = 4_000_001  # 4000 s at 1 kHz: 1.25 GiB, with what is derived from it
+    assert main(["--offline", "--duration", "4000"]) == 2
+    line = last_line(capsys.readouterr().err)
+    assert line == (f"hfv-sim: error: recording 1 run(s) of {steps} steps needs about"
+                    f" {2 * steps * 21 * 8 / 2 ** 30:.1f} GiB, more than the 1.0 GiB available: fly a shorter"
+                    f" duration_s or a lower control_rate_hz (a campaign, hfv-montecarlo, records nothing per step)")
+    monkeypatch.setattr(flight, "available_memory", lambda: None)  # unknown: nothing refused
+    assert main(["--offline", "--duration", "0.5"]) == 0

@@ -12,6 +12,33 @@ from __future__ import annotations
 import numpy as np
 
 from hfv_kernels import K
+from hfv_plant.schema import ParameterError
+
+#: Doubles a recorded run keeps per step (x, x_meas, u, d, dhat, theta1, theta2, xm, u_applied).
+RECORD_DOUBLES = 21
+
+
+def available_memory() -> int | None:
+    """Bytes the kernel says can be allocated without swapping (``MemAvailable``), None if unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_record_fits(runs: int, steps: int) -> None:
+    """Refuse, before anything is allocated, a recording larger than the memory available: the
+    schema allows a 1e6 s flight, whose 1e9 recorded steps the process died of (killed)."""
+    need = 2 * runs * steps * RECORD_DOUBLES * 8  # the records, and the series scored and written from them
+    have = available_memory()
+    if have is not None and need > have:
+        raise ParameterError(f"recording {runs} run(s) of {steps} steps needs about {need / 2 ** 30:.1f} GiB, more than the"
+                             f" {have / 2 ** 30:.1f} GiB available: fly a shorter duration_s or a lower control_rate_hz"
+                             f" (a campaign, hfv-montecarlo, records nothing per step)")
 
 
 def fly(n: int, h_ns: int, x0, r, plant, dcfg, acfg, scfg, keys, law, band_pct: float, window_s: float, *,
@@ -35,6 +62,7 @@ def fly(n: int, h_ns: int, x0, r, plant, dcfg, acfg, scfg, keys, law, band_pct: 
             z2, z1 = np.empty((1, 0, 3)), np.empty((1, 0))
             K.fly_serial(*args, False, z2, z2, z1, z2, z2, z2, z1, z2, z1, results, np.empty((1, size)))
         return None, results
+    check_record_fits(N, n + 1)
     rec = {"x": np.empty((N, n + 1, 3)), "x_meas": np.empty((N, n + 1, 3)), "u": np.empty((N, n + 1)),
            "d": np.empty((N, n + 1, 3)), "dhat": np.empty((N, n + 1, 3)), "theta1": np.zeros((N, n + 1, 3)),
            "theta2": np.ones((N, n + 1)), "xm": np.full((N, n + 1, 3), np.nan),
