@@ -224,8 +224,15 @@ def read_bag(path: str | Path) -> Flight:
             namespace = info.get("namespace", "/")
             wanted = {c.id: _by_name(c.topic, namespace) for c in reader.connections}
             conns = [c for c in reader.connections if wanted[c.id] is not None]
+            read = {c.id: 0 for c in conns}
             for conn, stamp, raw in reader.messages(connections=conns):
                 rows[wanted[conn.id].name].append((stamp, ts.deserialize_cdr(raw, conn.msgtype)))
+                read[conn.id] += 1
+            for c in conns:  # metadata.yaml counts what it was written for: another storage disagrees
+                if read[c.id] != c.msgcount:
+                    raise BagError(f"{path}: metadata.yaml counts {c.msgcount} messages on {c.topic}, the storage"
+                                   f" holds {read[c.id]}: the metadata is not this storage's (`ros2 bag reindex`"
+                                   " rebuilds it from the storage, without the run description)")
     except BagError:
         raise
     except Exception as e:  # noqa: BLE001 - rosbags raises many types for damaged files

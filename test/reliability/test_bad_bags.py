@@ -3,11 +3,13 @@ and the scorer still scores the good bags of the same call."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
@@ -42,6 +44,16 @@ def damaged(tmp_path: Path) -> dict[str, Path]:
     plain.write_bytes((REFERENCE_BAG / next(p.name for p in REFERENCE_BAG.iterdir() if p.suffix == ".mcap")).read_bytes())
     out["a file, not a directory"] = plain
     out["missing"] = tmp_path / "missing"
+    # the metadata of another recording (a reviewer paired a nominal run's with a hybrid storage):
+    # its counts are not the storage's
+    foreign = tmp_path / "foreign-metadata"
+    shutil.copytree(REFERENCE_BAG, foreign)
+    meta = yaml.safe_load((foreign / "metadata.yaml").read_text())
+    for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]:
+        if t["topic_metadata"]["name"] == "/hfv/state":
+            t["message_count"] -= 1370
+    (foreign / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    out["foreign-metadata"] = foreign
     return out
 
 
@@ -54,12 +66,15 @@ def test_scorer_one_line_per_damaged_bag_and_the_good_one_scored(tmp_path):
     assert len(lines) == len(bad), r.stderr
     for line, path in zip(lines, bad.values()):
         assert line.startswith(f"hfv-score: error: {path}")
+    assert lines[list(bad).index("foreign-metadata")].endswith(
+        "metadata.yaml counts 631 messages on /hfv/state, the storage holds 2001: the metadata is not this"
+        " storage's (`ros2 bag reindex` rebuilds it from the storage, without the run description)")
     assert "Traceback" not in r.stderr
     assert "paper_harsh-hybrid-2s" in r.stdout and "hybrid" in r.stdout
 
 
 @pytest.mark.parametrize("kind", ["truncated", "zero-length", "random-bytes", "wrong-format",
-                                  "a file, not a directory", "missing"])
+                                  "a file, not a directory", "missing", "foreign-metadata"])
 def test_player_refuses_a_damaged_bag_in_one_line(tmp_path, kind, ros_domain):
     path = damaged(tmp_path)[kind]
     r = subprocess.run([str(BIN / "hfv-replay"), str(path), "--as-fast-as-possible"], capture_output=True,
