@@ -25,6 +25,17 @@ import numpy as np
 
 from hfv_kernels import K as kernels
 
+#: A channel whose error over the ess window exceeds this (rad; rad/s for q), or that became
+#: non-finite, has departed: every table's time-to-settle cell reads "diverged" (docs/design.md,
+#: metrics), and a campaign counts the run apart.
+DIVERGED_RAD = 1.0
+
+
+def diverged(ess) -> bool:
+    """``ess`` (None: the channel became non-finite) says the channel departed."""
+    return ess is None or ess > DIVERGED_RAD
+
+
 @dataclass(frozen=True)
 class ChannelMetrics:
     settled: bool | None

@@ -12,7 +12,8 @@ any node exits with an error (a refused parameter file, a clash), naming it, ins
 leaving the plant waiting. Tune live
 meanwhile, e.g. ``ros2 param set /controller cascade.w_theta 3.0``. A second vehicle in the
 same domain needs its own ``namespace:=`` and ``publish_clock:=false`` (one /clock per graph).
-``use_sim_time:=true`` gives every node the plant's /clock for its clock and log stamps.
+``use_sim_time:=true`` gives every node the plant's /clock for its clock and log stamps (the
+argument, default false, wins over a ``use_sim_time`` in the parameter file).
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
@@ -36,8 +37,7 @@ def generate_launch_description() -> LaunchDescription:
     bag = LaunchConfiguration("bag")
     recording = PythonExpression(["'", bag, "' != ''"])
     clock = {"publish_clock": PythonExpression(["'", LaunchConfiguration("publish_clock"), "' == 'true'"])}
-    # launch_ros reads a substitution's value as YAML: without a type, bag:=20241217 would reach the
-    # recorder as an integer
+    # after params_file: the argument (default false) decides use_sim_time for every node
     sim_time = {"use_sim_time": ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool)}
     common = dict(package=PACKAGE, namespace=namespace, output="screen", emulate_tty=True)
     plants = [Node(executable="plant", name="plant", condition=UnlessCondition(recording),
@@ -46,6 +46,8 @@ def generate_launch_description() -> LaunchDescription:
                    parameters=[params_file, clock, sim_time, {"lockstep.wait_for": WAIT + ["recorder"]}], **common)]
     others = [Node(executable=name, name=name, parameters=[params_file, sim_time], **common) for name in NODES]
     recorder = Node(executable="recorder", name="recorder", condition=IfCondition(recording),
+                    # launch_ros reads a substitution's value as YAML: untyped, bag:=20241217 would
+                    # reach the recorder as an integer
                     parameters=[params_file, sim_time, {"recorder.bag_dir": ParameterValue(bag, value_type=str)}],
                     **common)
     return LaunchDescription([
@@ -61,11 +63,17 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("use_sim_time", default_value="false",
                               description="every node's clock and log stamps from /clock (the loop never needs it)"),
         *plants, *others, recorder,
-        *[RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=[
-            EmitEvent(event=Shutdown(reason="the plant finished the flight"))])) for plant in plants],
+        *[RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=_shutdown_after_plant)) for plant in plants],
         *[RegisterEventHandler(OnProcessExit(target_action=node, on_exit=_shutdown_on_error))
           for node in (*others, recorder)],
     ])
+
+
+def _shutdown_after_plant(event, context):
+    """The plant's exit ends the launch: the flight is over, or it failed (saying so)."""
+    reason = ("the plant finished the flight" if event.returncode == 0
+              else f"{event.process_name} exited with status {event.returncode}")
+    return [EmitEvent(event=Shutdown(reason=reason))]
 
 
 def _shutdown_on_error(event, context):

@@ -128,7 +128,7 @@ def test_score_csv_carries_the_retunes(capsys):
 
 # --- hfv-analyze --adaptation final of a flight that diverged -----------------------------------
 
-def test_analyze_final_adaptation_of_a_departed_flight_is_labelled_or_refused():
+def test_analyze_final_adaptation_of_a_departed_flight_is_labelled_or_refused(tmp_path):
     """At 120 Hz the hybrid flight goes non-finite: its final Theta is no loop (a LinAlgError
     traceback before; now one line, status 1). With a 100x disturbance it departs with a finite,
     projected Theta: the margins are printed with a note that the flight diverged (before, as if
@@ -138,9 +138,11 @@ def test_analyze_final_adaptation_of_a_departed_flight_is_labelled_or_refused():
     assert r.returncode == 1 and r.stdout == "", r.stderr
     assert "diverged" in last_line(r.stderr) and "not finite" in last_line(r.stderr)
     r = run("hfv-analyze", "--scenario", "paper_harsh", "--law", "hybrid", "--adaptation", "final",
-            "--set", "disturbance_scale=100")
+            "--set", "disturbance_scale=100", "--json", tmp_path / "m.json")
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().split("\n")[-1].startswith("note: hybrid: the offline flight diverged"), r.stdout
+    margins = json.loads((tmp_path / "m.json").read_text())["hybrid"]
+    assert all(m["adaptation_note"].startswith("hybrid: the offline flight diverged") for m in margins.values())
 
 
 # --- the paper's rows, and summaries that cannot mislead -------------------------------------------
@@ -192,8 +194,9 @@ def test_a_recording_larger_than_the_memory_is_refused_before_it_is_made(capsys,
     steps = 4_000_001  # 4000 s at 1 kHz: 1.25 GiB, with what is derived from it
     assert main(["--offline", "--duration", "4000"]) == 2
     line = last_line(capsys.readouterr().err)
+    # 4,000,001 steps x 21 doubles x 8 B x 2 = 1,344,000,336 B = 1.25 GiB
     assert line == (f"hfv-sim: error: recording 1 run(s) of {steps} steps needs about"
-                    f" {2 * steps * 21 * 8 / 2 ** 30:.1f} GiB, more than the 1.0 GiB available: fly a shorter"
+                    f" 1.3 GiB, more than the 1.0 GiB available: fly a shorter"
                     f" duration_s or a lower control_rate_hz (a campaign, hfv-montecarlo, records nothing per step)")
     monkeypatch.setattr(flight, "available_memory", lambda: None)  # unknown: nothing refused
     assert main(["--offline", "--duration", "0.5"]) == 0

@@ -225,14 +225,16 @@ def read_bag(path: str | Path) -> Flight:
             wanted = {c.id: _by_name(c.topic, namespace) for c in reader.connections}
             conns = [c for c in reader.connections if wanted[c.id] is not None]
             read = {c.id: 0 for c in conns}
-            for conn, stamp, raw in reader.messages(connections=conns):
+            # an empty connection list would read every topic: none recorded is none read
+            for conn, stamp, raw in reader.messages(connections=conns) if conns else ():
                 rows[wanted[conn.id].name].append((stamp, ts.deserialize_cdr(raw, conn.msgtype)))
                 read[conn.id] += 1
             for c in conns:  # metadata.yaml counts what it was written for: another storage disagrees
                 if read[c.id] != c.msgcount:
                     raise BagError(f"{path}: metadata.yaml counts {c.msgcount} messages on {c.topic}, the storage"
-                                   f" holds {read[c.id]}: the metadata is not this storage's (`ros2 bag reindex`"
-                                   " rebuilds it from the storage, without the run description)")
+                                   f" holds {read[c.id]}: the metadata is not this storage's; put back the"
+                                   " metadata.yaml recorded with it (`ros2 bag reindex` would rebuild one"
+                                   " without the run description, which scoring needs)")
     except BagError:
         raise
     except Exception as e:  # noqa: BLE001 - rosbags raises many types for damaged files

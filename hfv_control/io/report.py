@@ -5,6 +5,9 @@ import json
 import sys
 from typing import Iterable, Mapping, Sequence
 
+# "diverged" is a metric, defined with the others; every table says it of the same flights
+from hfv_plant.metrics import DIVERGED_RAD, diverged  # noqa: F401 (re-exported)
+
 #: Table 3 (harsh model) and Table 4 (ideal model, hybrid law) of the paper.
 PAPER_TABLE3 = {
     "nominal": dict(ts_max_s=7.95, ts_min_s=5.01, ess_max=0.03, ess_min=0.0003, ov_max_pct=30.56, ov_min_pct=18.18),
@@ -50,14 +53,6 @@ def render(head: Sequence[str], rows: Sequence[Sequence[str]], *, left: int | It
     return "\n".join([line(head), "  ".join("-" * w for w in widths)] + [line(r) for r in rows])
 
 
-#: A channel whose error over the ess window exceeds this (rad; rad/s for q), or that became
-#: non-finite, has departed: its time-to-settle cell reads "diverged" (docs/design.md, metrics).
-DIVERGED_RAD = 1.0
-
-
-def diverged(ess) -> bool:
-    """``ess`` (None: the channel became non-finite) says the channel departed."""
-    return ess is None or ess > DIVERGED_RAD
 
 
 def fmt_ts(settled, ts, ess) -> str:
@@ -122,8 +117,11 @@ def comparison_table(results: Iterable[Mapping], *, markdown: bool = False) -> s
             short.add((d, w))
         rows.append([r["scenario"], r["law"], "ours"] + _summary_cells(r["summary"], r.get("channels")))
         paper = paper_row(r["scenario"], r["law"])
-        if paper is not None and r.get("changed_from_scenario"):
-            changed.update(r["changed_from_scenario"])
+        diff = r.get("changed_from_scenario", [])  # a result written before it was kept: as before
+        if paper is not None and diff is None:  # the scenario's parameters could not be compared
+            changed.add("(parameters unknown)")
+        elif paper is not None and diff:
+            changed.update(diff)
         elif paper is not None and r.get("duration_s") not in (None, PAPER_DURATION_S):
             other.add(r["duration_s"])
         elif paper is not None:

@@ -39,7 +39,7 @@ The sensor noise is keyed by a run's ``seed``: ``S + i`` when ``delta_iy`` is va
 ``S`` for every run, so ``--vary sensor_noise`` without ``delta_iy`` scales one noise
 realisation instead of drawing a new one per run.
 
-A run whose theta diverged (no ess, or one above 1 rad: ``hfv_control.io.report.DIVERGED_RAD``)
+A run whose theta diverged (no ess, or one above 1 rad: ``hfv_plant.metrics.DIVERGED_RAD``)
 is counted (``diverged_rate``, the table's "diverged" column), is the law's worst run, and is
 left out of the statistics of ess, ov and the activity, whose worst then reads "diverged":
 statistics of the runs that stayed are never shown as the campaign's worst.
@@ -59,7 +59,7 @@ from tqdm import tqdm
 
 from hfv_plant.schema import ParameterError, parse_assignment
 
-from hfv_control.io.report import DIVERGED_RAD
+from hfv_plant.metrics import DIVERGED_RAD
 from hfv_control.sim.offline import ACTUATOR_KEYS
 from hfv_control.sim.scenarios import SCENARIOS, run_parameters
 from hfv_control.core.laws import LAWS

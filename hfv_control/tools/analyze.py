@@ -178,9 +178,11 @@ def _main(argv: Sequence[str] | None = None) -> int:
         for law in laws:
             p = parameters_from(args, law=law)
             theta, note = final_adaptation(p) if args.adaptation == "final" else (None, None)
-            if note:
-                notes.append(note)
             results[law] = {d: analysis.analyze(p, d, theta=theta) for d in domains}
+            if note:  # printed under the table, and in the JSON beside each domain's margins
+                notes.append(note)
+                for d in domains:
+                    results[law][d]["adaptation_note"] = note
             if args.plot:
                 loops[law] = {d: analysis.build_loop(p, d, theta=theta).open_loop for d in domains
                               if "note" not in results[law][d]}

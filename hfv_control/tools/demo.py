@@ -213,7 +213,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
     results = [by_index[i] for i in range(total)]
     print()
     print("Table 3 (paper_harsh) and Table 4 (paper_ideal, hybrid): ours beside the paper's.")
-    print("Scored channel: theta (docs/design.md section 4); 'not settled' = outside the 2 % band at the end.")
+    print("Scored channel: theta (docs/design.md section 4); 'not settled' = outside the 2 % band somewhere in"
+          " the last 2 s (metrics.ess_window_s).")
     print()
     print(comparison_table(results, markdown=args.markdown))
     print()

@@ -16,7 +16,7 @@ from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.laws import LAWS
-from hfv_control.io.report import DIVERGED_RAD, fmt_num, fmt_ts, render, write_json
+from hfv_control.io.report import DIVERGED_RAD, diverged, fmt_num, fmt_ts, render, write_json
 from hfv_control.sim.montecarlo import (ACTIVITY, BACKENDS, DEFAULT_CHUNK, DEFAULT_LAWS, DEFAULT_VARY, METRIC_LABELS,
                                         METRICS,
                                         VARIATIONS, Campaign, run_campaign)
@@ -92,18 +92,24 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
 
 
 def per_run_columns(res: Mapping, metrics: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
-    """Per law, each of ``metrics`` over the runs that have it: from the result's per-run
-    tables, or from the CSV file they were streamed to (``--per-run``), read once."""
+    """Per law, each of ``metrics`` over the runs that have it and did not diverge (as the
+    table's statistics): from the result's per-run tables, or from the CSV file they were
+    streamed to (``--per-run``), read once."""
     laws = list(res["results"])
     if all(res["results"][law].get("per_run") is not None for law in laws):
-        return {law: {m: np.array([x for x in res["results"][law]["per_run"][m] if x is not None], float)
-                      for m in metrics} for law in laws}
+        out = {}
+        for law in laws:
+            pr = res["results"][law]["per_run"]
+            stayed = [not diverged(e) for e in pr["ess"]]
+            out[law] = {m: np.array([x for x, ok in zip(pr[m], stayed) if ok and x is not None], float)
+                        for m in metrics}
+        return out
     import csv
     got: dict[str, dict[str, list]] = {law: {m: [] for m in metrics} for law in laws}
     with open(res["per_run_file"], newline="") as f:
         for row in csv.DictReader(f):
             cols = got.get(row["law"])
-            if cols is not None:
+            if cols is not None and not diverged(float(row["ess"]) if row["ess"] else None):
                 for m in metrics:
                     if row[m]:
                         cols[m].append(float(row[m]))
@@ -129,6 +135,8 @@ def plot(res: Mapping, path: str) -> None:
             lab = law
             if m == "ts_s":
                 lab += f"\n{100 * r['settle_rate']:.0f} % settled"
+            elif r.get("diverged_rate"):
+                lab += f"\n{100 * r['diverged_rate']:.0f} % diverged, not shown"
             labels.append(lab)
         ax.boxplot(data, showfliers=True, whis=(5, 95))
         ax.set_xticks(range(1, len(laws) + 1), labels, rotation=30 if len(laws) > 3 else 0, fontsize=8)

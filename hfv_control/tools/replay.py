@@ -2,7 +2,8 @@
 
 Messages go out as the recorded bytes, in log-time (simulation-stamp) order:
 ``--rate R`` paces them at R x the recorded time, ``--as-fast-as-possible`` does
-not wait. ``--topics`` selects topics (default: all recorded ones).
+not wait. ``--topics`` selects topics (default: every recorded one but ``hfv/done`` and
+``/parameter_events``, which describe the recorded flight).
 """
 from __future__ import annotations
 

@@ -33,7 +33,7 @@ def test_a_live_recorder_bag_holds_the_flights_own_parameters(tmp_path, ros_doma
     law, command, seed and gain: the bag scores as `hfv-sim --offline` with those settings. The
     recorder is started first and the nodes only after its describe timeout (as when they are
     typed one after another): it gives up on a node only that long after the loop is up."""
-    p = run_parameters("paper_ideal", law="nominal", sets={"duration_s": 3.0, "theta_c_deg": 5.0, "seed": 7,
+    p = run_parameters("paper_ideal", law="nominal", sets={"duration_s": 5.0, "theta_c_deg": 5.0, "seed": 7,
                                                            "cascade.w_theta": 3.0})
     pf = tmp_path / "params.yaml"
     pf.write_text(yaml.safe_dump(runner.params_yaml(p), sort_keys=False))
@@ -69,6 +69,7 @@ def test_a_live_recorder_bag_holds_the_flights_own_parameters(tmp_path, ros_doma
     assert set(info["nodes"]) == {"/plant", "/controller", "/observer", "/disturbance_injector"}
     # the end-of-flight line of the plant gives the numbers the scorer gives
     th = scored["channels"]["theta"]
+    assert th["settled"] is True  # about 1.36 s (cascade_ts with w_theta 3), before the 3 s window
     line = f"theta ts {th['ts_s']:.2f} s, ess {th['ess']:.2e} rad, ov {th['ov_pct']:.2f} %"
     assert line in (tmp_path / "plant.log").read_text()
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]

@@ -48,8 +48,31 @@ def test_every_launch_argument_used_is_declared_and_typed_values_stay_typed():
     kinds = {ast.unparse(n.args[0]): ast.unparse(next(k.value for k in n.keywords if k.arg == "value_type"))
              for n in typed}
     assert kinds == {"bag": "str", "LaunchConfiguration('use_sim_time')": "bool"}, kinds
-    # a node other than the plant that fails ends the launch (the plant's exit already does)
-    assert "_shutdown_on_error" in {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    # a node other than the plant that fails ends the launch, naming it; the plant's exit always does
+    handlers = _handlers(tree)
+    failed, done = Exited(2, "controller-3"), Exited(0, "controller-3")
+    assert handlers["_shutdown_on_error"](failed, None) == [("EmitEvent", ("Shutdown", "controller-3 exited with status 2"))]
+    assert handlers["_shutdown_on_error"](done, None) is None
+    assert handlers["_shutdown_after_plant"](Exited(0, "plant-1"), None) == [
+        ("EmitEvent", ("Shutdown", "the plant finished the flight"))]
+    assert handlers["_shutdown_after_plant"](Exited(1, "plant-1"), None) == [
+        ("EmitEvent", ("Shutdown", "plant-1 exited with status 1"))]
+
+
+class Exited:
+    """What launch hands an ``OnProcessExit`` callable: a ProcessExited event's two fields used."""
+
+    def __init__(self, returncode, process_name):
+        self.returncode, self.process_name = returncode, process_name
+
+
+def _handlers(tree):
+    """The launch file's exit handlers, run with stand-ins for launch's EmitEvent and Shutdown
+    (launch is not on PyPI): what they would emit, as plain tuples."""
+    funcs = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name.startswith("_shutdown")]
+    scope = {"EmitEvent": lambda event: ("EmitEvent", event), "Shutdown": lambda reason: ("Shutdown", reason)}
+    exec(compile(ast.Module(body=funcs, type_ignores=[]), str(LAUNCH_FILE), "exec"), scope)  # noqa: S102
+    return {f.name: scope[f.name] for f in funcs}
 
 
 def test_launch_description():

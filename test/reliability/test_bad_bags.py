@@ -68,7 +68,8 @@ def test_scorer_one_line_per_damaged_bag_and_the_good_one_scored(tmp_path):
         assert line.startswith(f"hfv-score: error: {path}")
     assert lines[list(bad).index("foreign-metadata")].endswith(
         "metadata.yaml counts 631 messages on /hfv/state, the storage holds 2001: the metadata is not this"
-        " storage's (`ros2 bag reindex` rebuilds it from the storage, without the run description)")
+        " storage's; put back the metadata.yaml recorded with it (`ros2 bag reindex` would rebuild one"
+        " without the run description, which scoring needs)")
     assert "Traceback" not in r.stderr
     assert "paper_harsh-hybrid-2s" in r.stdout and "hybrid" in r.stdout
 
