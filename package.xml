@@ -14,7 +14,7 @@
 
   <!-- Every key below was checked against ros/rosdistro (rosdep/python.yaml, jazzy/distribution.yaml).
        rosbags, mcap, mcap-ros2-support, control (python-control), dask, distributed and numba have
-       no rosdep key for Ubuntu 24.04: docs/ros.md gives the pip line. -->
+       no rosdep key for Ubuntu 24.04: requirements-ros.txt installs them (docs/ros.md). -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>

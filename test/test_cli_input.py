@@ -200,3 +200,20 @@ def test_a_recording_larger_than_the_memory_is_refused_before_it_is_made(capsys,
                     f" duration_s or a lower control_rate_hz (a campaign, hfv-montecarlo, records nothing per step)")
     monkeypatch.setattr(flight, "available_memory", lambda: None)  # unknown: nothing refused
     assert main(["--offline", "--duration", "0.5"]) == 0
+
+
+def test_a_retuned_flight_gets_no_paper_row_and_unknown_parameters_none_either():
+    """A bag's flight retuned mid-air (hfv-score) is not the scenario's flight, whatever its start
+    parameters; a result whose parameters could not be compared (None) gets no row either."""
+    from hfv_control.io.report import comparison_table
+    from hfv_control.sim.offline import simulate
+    from hfv_control.sim.scenarios import run_parameters
+    from hfv_control.tools.sim import result_dict
+    r = result_dict(simulate(run_parameters("paper_harsh", law="hybrid")))
+    assert "  paper  " in comparison_table([r])
+    retuned = {**r, "retunes": [{"t_s": 5.0, "node": "/controller", "parameter": "cascade.w_theta", "old": 2.0,
+                                 "new": 3.0}]}
+    text = comparison_table([retuned])
+    assert "  paper  " not in text and "not beside flights with cascade.w_theta changed" in text
+    text = comparison_table([{**r, "changed_from_scenario": None}])
+    assert "  paper  " not in text and "could not be compared with the scenario's)" in text

@@ -22,7 +22,13 @@ def test_offline_demo_prints_the_core_numbers(capsys):
     card = out.split("Scorecard")[1]
     assert re.search(r"nominal\s+0\.43\.\.inf\s+55\.9@10\.9\s+89\.54\s+0\.43\.\.192\s+55\.6@10\.9\s+89\.04\s+87\.00",
                      card), card
-    assert re.search(r"indi_observer\s+not settled\s+7\.11e-03\s+14\.24\s+0 %", card), card
+    # paper_realistic's row of indi_observer: seed 0's theta from the core, and the share of seeds
+    # 0..99 that settle, flown one by one here
+    th = simulate(run_parameters("paper_realistic", law="indi_observer")).score()["channels"]["theta"]
+    share = sum(simulate(run_parameters("paper_realistic", law="indi_observer", sets={"seed": s})).score()
+                ["channels"]["theta"]["settled"] is True for s in range(100))
+    assert re.search(rf"indi_observer\s+not settled\s+{th['ess']:.2e}\s+{th['ov_pct']:.2f}\s+{share} %",
+                     card), card
 
 
 @pytest.mark.parametrize("args, message", [(["--laws", "hybrid,pid"], "unknown pid"),

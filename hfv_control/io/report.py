@@ -53,8 +53,6 @@ def render(head: Sequence[str], rows: Sequence[Sequence[str]], *, left: int | It
     return "\n".join([line(head), "  ".join("-" * w for w in widths)] + [line(r) for r in rows])
 
 
-
-
 def fmt_ts(settled, ts, ess) -> str:
     if diverged(ess):
         return "diverged"
@@ -110,21 +108,25 @@ def comparison_table(results: Iterable[Mapping], *, markdown: bool = False) -> s
     """Table-3/4 style: per run, our summary then the paper's matching row, for a flight of the
     scenario as configured and as long as the paper's (a note says when one was left out: a run
     with parameters changed from its scenario's, ``changed_from_scenario``, is another flight)."""
-    rows, other, changed, short = [], set(), set(), set()
+    rows, other, changed, short, unknown = [], set(), set(), set(), False
     for r in results:
         d, w = r.get("duration_s"), r.get("ess_window_s")
         if d is not None and w is not None and d <= w:
             short.add((d, w))
         rows.append([r["scenario"], r["law"], "ours"] + _summary_cells(r["summary"], r.get("channels")))
         paper = paper_row(r["scenario"], r["law"])
-        diff = r.get("changed_from_scenario", [])  # a result written before it was kept: as before
-        if paper is not None and diff is None:  # the scenario's parameters could not be compared
-            changed.add("(parameters unknown)")
-        elif paper is not None and diff:
-            changed.update(diff)
-        elif paper is not None and r.get("duration_s") not in (None, PAPER_DURATION_S):
-            other.add(r["duration_s"])
-        elif paper is not None:
+        if paper is None:
+            continue
+        # a flight retuned mid-air is not the scenario's either (None: could not be compared)
+        diff = r.get("changed_from_scenario")
+        retuned = {t["parameter"] for t in r.get("retunes") or ()}
+        if diff is None:
+            unknown = True
+        elif diff or retuned:
+            changed.update(diff, retuned)
+        elif d not in (None, PAPER_DURATION_S):
+            other.add(d)
+        else:
             rows.append(["", "", "paper"] + _paper_cells(paper))
     table = render(["scenario", "law", ""] + HEADERS, rows, left=3, markdown=markdown)
     sep = "\n\n" if markdown else "\n"
@@ -134,6 +136,9 @@ def comparison_table(results: Iterable[Mapping], *, markdown: bool = False) -> s
     for d, w in sorted(short):
         table += sep + (f"(a {d:g} s flight cannot settle with a {w:g} s steady-state window, metrics.ess_window_s:"
                         f" the window holds the initial error)")
+    if unknown:
+        table += sep + "(the paper's rows go beside its scenarios as configured; not beside flights whose parameters" \
+                       " could not be compared with the scenario's)"
     if changed:
         names = sorted(changed)
         table += sep + (f"(the paper's rows go beside its scenarios as configured; not beside flights with "

@@ -88,7 +88,8 @@ def _pm(m: Mapping[str, Any]) -> str:
 
 def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
     """The scorecard as two tables (margins; the realistic flight) and the notes."""
-    from hfv_control.io.report import diverged as departed, fmt_ts, render
+    from hfv_control.io.report import fmt_ts, render
+    from hfv_plant.metrics import diverged as departed
     head1 = ["law", "k range (cont)", "PM deg@rad/s (cont)", "DM ms (cont)", "k range (disc)",
              "PM deg@rad/s (disc)", "DM ms (disc)", "settles to ms", f"DM ms ({card['realistic_scenario']})"]
     head2 = ["law", "theta ts s", "ess rad", "ov %", "settled", "u rms deg", "u' rms deg/s"]

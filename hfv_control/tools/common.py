@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import math
 import os
 import sys
 from typing import Any, Callable
@@ -39,6 +40,13 @@ def _reader_gone(stream) -> bool:
         return any(ev & select.POLLERR for _, ev in poller.poll(0))
     except (OSError, ValueError, AttributeError):
         return False
+
+
+def require_positive(ap: argparse.ArgumentParser, option: str, value: float) -> None:
+    """Refuse (argparse's exit 2) an ``option`` value that is not a finite number above 0:
+    ``nan <= 0`` is False, so a plain comparison lets nan through."""
+    if not (math.isfinite(value) and value > 0):
+        ap.error(f"{option} must be a finite number > 0, got {value}")
 
 
 def add_scenario_arguments(ap: argparse.ArgumentParser, *, default_scenario: str = "paper_harsh",

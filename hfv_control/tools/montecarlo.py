@@ -35,19 +35,19 @@ def table(res: Mapping, *, markdown: bool = False) -> str:
     head = ["law", "settled", "diverged", "in spec", "metric", "mean", "p5", "p50", "p95", "worst", "worst seed"]
     rows = []
     for law, r in res["results"].items():
-        div = r.get("diverged_rate")  # None: a result written before diverged runs were counted
+        div = r["diverged_rate"]
         for j, m in enumerate((*METRICS, *ACTIVITY)):
             if m not in r["stats"]:  # a result written before activity was reported
                 continue
             st = r["stats"][m]
             worst = _cell(m, st["worst"])
-            if m == "ts_s" and r["settle_rate"] < 1.0:
-                worst = "not settled"
-            if m != "ts_s" and div:
+            if div:  # the worst run diverged (the worst-run line says so too), whatever the metric
                 worst = "diverged"
+            elif m == "ts_s" and r["settle_rate"] < 1.0:
+                worst = "not settled"
             first = j == 0
             rows.append([law if first else "", f"{100 * r['settle_rate']:.1f} %" if first else "",
-                         ("?" if div is None else f"{100 * div:.1f} %") if first else "",
+                         f"{100 * div:.1f} %" if first else "",
                          f"{100 * r['in_margins_rate']:.1f} %" if first else "", METRIC_LABELS[m],
                          _cell(m, st["mean"]), _cell(m, st["p5"]), _cell(m, st["p50"]), _cell(m, st["p95"]),
                          worst, str(r["worst"][m]["seed"])])

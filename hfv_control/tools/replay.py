@@ -8,13 +8,12 @@ not wait. ``--topics`` selects topics (default: every recorded one but ``hfv/don
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from typing import Sequence
 
 from hfv_control.io.bag import BagError
 from hfv_control.ros.player import replay
-from hfv_control.tools.common import console
+from hfv_control.tools.common import console, require_positive
 from hfv_plant.ros import signals
 
 
@@ -28,8 +27,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     g.add_argument("--as-fast-as-possible", action="store_true")
     ap.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
     args, _ros = ap.parse_known_args(argv)
-    if not (math.isfinite(args.rate) and args.rate > 0):  # nan <= 0 is False: nan would pace nothing
-        ap.error(f"--rate must be a finite number > 0, got {args.rate}")
+    require_positive(ap, "--rate", args.rate)
     saved = signals.install()
     timing: dict = {}
     try:

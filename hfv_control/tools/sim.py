@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -13,7 +12,7 @@ import numpy as np
 from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
-from hfv_control.tools.common import add_scenario_arguments, console, parameters_from
+from hfv_control.tools.common import add_scenario_arguments, console, parameters_from, require_positive
 from hfv_control.io.report import channel_table, comparison_table, paper_row, write_json
 from hfv_control.sim.scenarios import changed_from_scenario
 
@@ -79,8 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if (args.multiprocess or args.bag) and not args.ros:
         ap.error("--multiprocess and --bag need --ros")
-    if not (math.isfinite(args.timeout) and args.timeout > 0):  # nan compares False: it never times out
-        ap.error(f"--timeout must be a finite number > 0, got {args.timeout}")
+    require_positive(ap, "--timeout", args.timeout)
     try:
         params = parameters_from_args(args)
         if args.ros:

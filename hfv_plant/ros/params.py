@@ -98,12 +98,8 @@ class ParamNode(Node):
         values given at start in ``_parameter_overrides`` (a name -> Parameter dict, Humble to
         Jazzy); without it nothing is coerced and rclpy's own refusal stands."""
         overrides = getattr(self, "_parameter_overrides", None)
-        prm = overrides.get(spec.name) if isinstance(overrides, dict) else None
-        if prm is None or prm.type_ == Parameter.Type.NOT_SET or prm.type_.value == _ROS_TYPE[spec.type]:
-            return
-        value = _coerced(spec, prm.value)
-        if value is not None:
-            overrides[spec.name] = Parameter(spec.name, Parameter.Type(_ROS_TYPE[spec.type]), value)
+        if isinstance(overrides, dict) and spec.name in overrides:
+            (overrides[spec.name],) = self._coerce([overrides[spec.name]])
 
     # -- to override -----------------------------------------------------------------------
     def check_params(self, p: Mapping[str, Any]) -> None:

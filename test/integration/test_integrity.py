@@ -24,6 +24,7 @@ from hfv_control.sim.scenarios import run_parameters
 from hfv_plant.plant import period_ns
 
 from rosutil import GatedInjector, harsh
+from test_cli import cascade_ts  # the analytic settling time (test/test_cli.py)
 
 BIN = Path(sys.executable).parent
 
@@ -69,7 +70,8 @@ def test_a_live_recorder_bag_holds_the_flights_own_parameters(tmp_path, ros_doma
     assert set(info["nodes"]) == {"/plant", "/controller", "/observer", "/disturbance_injector"}
     # the end-of-flight line of the plant gives the numbers the scorer gives
     th = scored["channels"]["theta"]
-    assert th["settled"] is True  # about 1.36 s (cascade_ts with w_theta 3), before the 3 s window
+    # the cascade's 2 % time with w_theta 3 (analysis: about 1.36 s), before the 3 s window
+    assert th["settled"] is True and th["ts_s"] == pytest.approx(cascade_ts(3.0), abs=5e-3)
     line = f"theta ts {th['ts_s']:.2f} s, ess {th['ess']:.2e} rad, ov {th['ov_pct']:.2f} %"
     assert line in (tmp_path / "plant.log").read_text()
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]

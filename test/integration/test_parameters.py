@@ -142,12 +142,17 @@ def test_every_parameter_has_a_descriptor(ros_context):
     classes = [plant_node.PlantNode, disturbance_node.DisturbanceInjector, observer_node.ObserverNode,
                controller_node.ControllerNode]
     specs = [plant_node.SPECS, disturbance_node.SPECS, observer_node.SPECS, controller_node.SPECS]
+    # the read-only parameters docs/parameters.md lists (the recorder's three are not on these nodes)
+    documented = {"control_rate_hz", "physics_substeps", "mode", "scenario", "publish_clock", "elevator_delay_steps",
+                  "model.elevator_delay_steps", "sensor.delay_steps", "sensor.qdot_delay_steps"}
     for cls, sp in zip(classes, specs):
         node = cls(context=ros_context, enable_rosout=False, parameter_overrides=runner.node_parameters(sp, p))
         try:
             names = [s.name for s in sp]
             assert len(names) > 5
-            for spec, d in zip(sp, node.describe_parameters(names)):
+            described = node.describe_parameters(names)
+            assert {d.name for d in described if d.read_only} == documented & set(names), node.get_name()
+            for spec, d in zip(sp, described):
                 where = f"{node.get_name()}: {spec.name}"
                 assert d.name == spec.name, where
                 assert d.type != ParameterType.PARAMETER_NOT_SET, where
