@@ -16,10 +16,11 @@ SPECS = DISTURBANCE_SPECS + LOOP_SPECS
 class DisturbanceInjector(ParamNode):
     """Publishes the true disturbance d(t_k) for every step; profile, amplitudes, scale all live."""
 
+    NODE_NAME = "disturbance_injector"
     SPECS = SPECS
 
     def __init__(self, **kwargs):
-        super().__init__("disturbance_injector", SPECS, **kwargs)
+        super().__init__(self.NODE_NAME, SPECS, **kwargs)
         self.pub = M.LoopPublisher(self, T.DISTURBANCE, gate=self.p["mode"] == "lockstep")
         self.sub = M.subscription(self, T.STATE, self.on_state, T.LOOP_SUB, raw=True)
         self.profile = disturbance_from_params(self.p)

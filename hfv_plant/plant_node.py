@@ -208,10 +208,11 @@ class RealtimeInputs(_HeldInputs):
 class PlantNode(ParamNode):
     """The truth plant: publishes /clock, state and outputs; integrates commanded elevator + disturbance."""
 
+    NODE_NAME = "plant"
     SPECS = SPECS
 
     def __init__(self, **kwargs):
-        super().__init__("plant", SPECS, **kwargs)
+        super().__init__(self.NODE_NAME, SPECS, **kwargs)
         self.pub_state = M.LoopPublisher(self, T.STATE)
         #: the truth, published while the sensors are not ideal (else hfv/state is the truth)
         self.pub_true = M.LoopPublisher(self, T.STATE_TRUE)

@@ -25,6 +25,13 @@ class ParameterError(ValueError):
     """An invalid parameter name, type or value."""
 
 
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the nearest of ``choices`` to a mistyped ``word``, else ``""``."""
+    import difflib
+    near = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.75)
+    return f" (did you mean '{near[0]}'?)" if near else ""
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     """One declared parameter.
@@ -172,7 +179,7 @@ class Schema:
         try:
             return self.specs[name]
         except KeyError:
-            raise ParameterError(f"unknown parameter '{name}'") from None
+            raise ParameterError(f"unknown parameter '{name}'" + did_you_mean(name, self.specs)) from None
 
     def __iter__(self):
         return iter(self.specs.values())
@@ -188,7 +195,7 @@ class Schema:
             if name not in self.specs:
                 if ignore_unknown:
                     continue
-                raise ParameterError(f"unknown parameter '{name}'")
+                raise ParameterError(f"unknown parameter '{name}'" + did_you_mean(name, self.specs))
             values[name] = self.specs[name].validate(value)
         return values
 
@@ -232,38 +239,28 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def load_params_file(path: str, *, node_names: Iterable[str] = ()) -> dict[str, Any]:
-    """Read a ROS 2 parameter YAML file into a flat ``name -> value`` dict.
+    """A ROS 2 parameter file as a flat ``name -> value`` dict, read as rcl reads it
+    (:mod:`hfv_plant.ros.arguments`: the same typing, launch_ros's ``!!python/tuple`` a list).
 
-    The file has the ROS layout ``<node or /**>: {ros__parameters: {...}}``.
-    Sections for ``/**`` apply to every node; a section named after one of
-    ``node_names`` applies too (later sections override earlier ones). Nested
-    mappings are flattened with dots, as ROS does.
+    Every section applies (the offline tools fly every node), in file order, unless
+    ``node_names`` are given: then only the sections whose pattern matches one of those nodes in
+    the root namespace (``/**``, ``/*``, the node's name). Nested mappings are flattened with
+    dots, as ROS does.
 
     Raises:
         ParameterError: the file is missing, not YAML, or not in that layout.
     """
+    from hfv_plant.ros import arguments
     try:
-        with open(path, encoding="utf-8") as f:
-            doc = yaml.safe_load(f)
-    except OSError as e:
-        raise ParameterError(f"params file {path}: cannot read ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark else ""
-        raise ParameterError(f"params file {path}: not valid YAML{where}") from None
-    if doc is None:
-        return {}
-    if not isinstance(doc, Mapping):
-        raise ParameterError(f"params file {path}: top level must be a mapping of node names")
-    wanted = {"/**", "**", *node_names, *(f"/{n}" for n in node_names)}
+        sections = arguments.parameter_file(path)
+    except arguments.ArgumentError as e:
+        raise ParameterError(str(e)) from None
+    table = arguments.RosArguments()
+    for node, params in sections:
+        table.add(node, params)
+    if not node_names:
+        return {k: v for params in table.table.values() for k, v in params.items()}
     out: dict[str, Any] = {}
-    for section, body in doc.items():
-        if not isinstance(body, Mapping) or "ros__parameters" not in body:
-            raise ParameterError(
-                f"params file {path}: section '{section}' has no 'ros__parameters' mapping")
-        params = body["ros__parameters"]
-        if not isinstance(params, Mapping):
-            raise ParameterError(f"params file {path}: '{section}.ros__parameters' must be a mapping")
-        if not node_names or section in wanted:
-            out.update(flatten(params))
+    for name in node_names:
+        out.update(table.overrides("/" + name.lstrip("/")))
     return out

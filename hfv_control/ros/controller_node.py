@@ -158,11 +158,12 @@ SILENT_WARN_S = 5.0
 class ControllerNode(ParamNode):
     """The control laws (NDI, adaptive, hybrid, paper_literal, INDI): publishes u_k on hfv/elevator_cmd."""
 
+    NODE_NAME = "controller"
     SPECS = SPECS
     KNOWN = NODE_PARAMETERS
 
     def __init__(self, **kwargs):
-        super().__init__("controller", SPECS, **kwargs)
+        super().__init__(self.NODE_NAME, SPECS, **kwargs)
         self.pub_cmd = M.LoopPublisher(self, T.ELEVATOR_CMD, gate=self.p["mode"] == "lockstep")
         self.pub_adapt = M.LoopPublisher(self, T.ADAPTATION_TOPIC, gate=self.p["mode"] == "lockstep")
         self.pub_command = M.publisher(self, T.COMMAND)

@@ -201,11 +201,12 @@ class RealtimeSteps:
 class ObserverNode(ParamNode):
     """Sliding-mode disturbance observer: publishes dhat_k on hfv/disturbance_estimate."""
 
+    NODE_NAME = "observer"
     SPECS = SPECS
     KNOWN = NODE_PARAMETERS
 
     def __init__(self, **kwargs):
-        super().__init__("observer", SPECS, **kwargs)
+        super().__init__(self.NODE_NAME, SPECS, **kwargs)
         self.pub = M.LoopPublisher(self, T.ESTIMATE, gate=self.p["mode"] == "lockstep")
         self.sub_state = M.subscription(self, T.STATE, self.on_state, T.LOOP_SUB, raw=True)
         self.sub_cmd = M.subscription(self, T.ELEVATOR_CMD, self.on_command, T.LOOP_SUB, raw=True)

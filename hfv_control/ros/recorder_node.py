@@ -83,11 +83,12 @@ def describe(nodes: Mapping[str, dict], missing: list[str], namespace: str) -> d
 class Recorder(ParamNode):
     """Records a flight's topics and parameters to a rosbag2 bag (MCAP or sqlite3)."""
 
+    NODE_NAME = "recorder"
     SPECS = SPECS
     KNOWN = NODE_PARAMETERS
 
     def __init__(self, *, bag_dir: str | None = None, storage: str | None = None, **kwargs):
-        super().__init__("recorder", SPECS, **kwargs)
+        super().__init__(self.NODE_NAME, SPECS, **kwargs)
         self.base_dir = bag_dir or self.p["recorder.bag_dir"] or default_bag_dir()
         self.storage = storage or self.p["recorder.storage"]
         self.flights = 0

@@ -25,8 +25,9 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from hfv_plant.ros import arguments
 from hfv_plant.ros.diagnostics import Diagnostics
-from hfv_plant.schema import ParameterError, ParamSpec, Schema
+from hfv_plant.schema import ParameterError, ParamSpec, Schema, did_you_mean
 
 _ROS_TYPE = {
     "double": ParameterType.PARAMETER_DOUBLE, "integer": ParameterType.PARAMETER_INTEGER,
@@ -70,12 +71,28 @@ class ParamNode(Node):
     :meth:`on_params_changed` (apply an accepted change; it takes effect at the next step).
     """
 
-    def __init__(self, name: str, specs: Iterable[ParamSpec], **kwargs):
-        super().__init__(name, **kwargs)
+    def __init__(self, name: str, specs: Iterable[ParamSpec], *, parameter_overrides: Sequence[Parameter] = (),
+                 known: Schema | None = None, **kwargs):
+        """``parameter_overrides``: the values given at start (rclpy's own argument; a node
+        executable passes what its command line says, :func:`hfv_plant.ros.spin.run_node`), each
+        given its declared type first, as a live set is (rclpy runs no pre-set callback when it
+        declares, and refuses an integer for a double there); the values of node-local
+        ``cli_args`` likewise, under them, as rclpy ranks the two. ``known``: every parameter a
+        node of the graph declares; a value for any other name, or a bad value for one of them,
+        is a ParameterError (a typo rclpy would ignore), rclpy's own parameters aside."""
         self.schema = Schema.of(tuple(specs))
+        try:
+            local = arguments.node_overrides(kwargs.get("cli_args") or (), name, kwargs.get("namespace") or "/")
+        except arguments.ArgumentError as e:
+            raise ParameterError(str(e)) from None
+        explicit = {prm.name: prm for prm in parameter_overrides}
+        given = [prm for k, v in local.items() if k not in explicit for prm in (Parameter(k, value=v),)]
+        given += explicit.values()
+        super().__init__(name, parameter_overrides=self._coerce(given), **kwargs)
+        if known is not None:
+            self._check_foreign(given, known)
         self.p: dict[str, Any] = {}
         for spec in self.schema:
-            self._coerce_override(spec)
             try:
                 value = self.declare_parameter(spec.name, to_ros_value(spec, spec.default), descriptor(spec)).value
                 self.p[spec.name] = spec.validate(value)
@@ -91,15 +108,17 @@ class ParamNode(Node):
         self.add_post_set_parameters_callback(self._apply)
         self.diag = Diagnostics(self)
 
-    def _coerce_override(self, spec: ParamSpec) -> None:
-        """Give a start-time value (``-p theta_c_deg:=5``, ``theta_c_deg: 5`` in a parameter file)
-        the declared type, as the pre-set callback does for a live set: rclpy runs no pre-set
-        callback when it declares, and refuses an integer for a double there. rclpy keeps the
-        values given at start in ``_parameter_overrides`` (a name -> Parameter dict, Humble to
-        Jazzy); without it nothing is coerced and rclpy's own refusal stands."""
-        overrides = getattr(self, "_parameter_overrides", None)
-        if isinstance(overrides, dict) and spec.name in overrides:
-            (overrides[spec.name],) = self._coerce([overrides[spec.name]])
+    def _check_foreign(self, given: Sequence[Parameter], known: Schema) -> None:
+        """Refuse a start value whose name no node of the graph declares (rclpy's own, which
+        rclpy has declared by now, aside) or whose value another node would refuse."""
+        own = set(self.list_parameters([], 0).names)
+        for prm in given:
+            if prm.name in self.schema or prm.name in own or prm.name.startswith("qos_overrides."):
+                continue
+            if prm.name not in known:
+                raise ParameterError(f"node {self.get_name()}: unknown parameter '{prm.name}'"
+                                     + did_you_mean(prm.name, [s.name for s in known]))
+            known[prm.name].validate(prm.value)
 
     # -- to override -----------------------------------------------------------------------
     def check_params(self, p: Mapping[str, Any]) -> None:

@@ -14,17 +14,16 @@ import threading
 from typing import Any, Callable, Sequence
 
 import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
-from hfv_plant.ros import environment, signals
+from hfv_plant.ros import arguments, environment, signals
 from hfv_plant.ros.messages import publisher
 from hfv_plant.ros.timers import wall_timer
 from hfv_plant.topics import READY
-from hfv_plant.schema import ParameterError, Schema, load_params_file, parse_value
-
-#: Parameters rclpy itself declares or reads.
-ROS_OWN_PARAMETERS = {"use_sim_time", "start_type_description_service"}
+from hfv_plant.schema import ParameterError, Schema
 
 
 def make_executor(context=None):
@@ -88,56 +87,22 @@ class ReadyAnnouncer:
 
 # --- main -------------------------------------------------------------------------------------
 
-def _ros_args(args: Sequence[str]) -> tuple[list[str], list[tuple[str, str]]]:
-    """``(params files, [(name, value text) of -p])`` among ``args``' ROS arguments."""
-    files, sets, ros = [], [], False
-    it = iter(args[1:])
-    for a in it:
-        if a == "--ros-args":
-            ros = True
-        elif a == "--":
-            ros = False
-        elif ros and a == "--params-file":
-            files.append(next(it, ""))
-        elif ros and a in ("-p", "--param"):
-            name, _, value = next(it, "").partition(":=")
-            sets.append((name, value))
-    return files, sets
-
-
-def check_arguments(args: Sequence[str], own: Schema, known: Schema | None) -> None:
-    """Refuse, before anything starts, a parameter file or ``-p`` with a bad value for a
-    parameter of this node, or (``known``: every parameter of the package) a name no node of
-    the package declares (a typo rclpy would silently ignore). Raises ParameterError."""
-    files, sets = _ros_args(args)
-    schema = Schema.of(tuple(own), tuple(s for s in (known or ()) if s.name not in own)) if known else own
-    for path in files:
-        for name, value in load_params_file(path).items():
-            _check(name, value, schema, known is not None, where=f"params file {path}: ")
-    for name, text in sets:
-        _check(name, parse_value(text), schema, known is not None, where="-p: ")
-
-
-def _check(name: str, value: Any, schema: Schema, typos: bool, where: str) -> None:
-    if name in ROS_OWN_PARAMETERS or name.startswith("qos_overrides."):
-        return
-    if name not in schema:
-        if typos:
-            raise ParameterError(f"{where}unknown parameter '{name}'")
-        return
-    try:
-        schema[name].validate(value)
-    except ParameterError as e:
-        raise ParameterError(f"{where}{e}") from None
+def start_overrides(args: Sequence[str], name: str, namespace: str = "/") -> list[Parameter]:
+    """The values the command line ``args`` (program name first) gives the node created as
+    ``name`` in ``namespace``, read as rcl reads them (:mod:`.arguments`), as rclpy Parameters
+    for ``Node(parameter_overrides=...)``. Raises ArgumentError."""
+    return [Parameter(k, value=v) for k, v in arguments.node_overrides(list(args[1:]), name, namespace).items()]
 
 
 def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
              known: Schema | None = None, teardown_s: float = signals.TEARDOWN_S) -> int:
     """``main()`` of a node executable. Exit status: 0, or the node's ``exit_code`` when it
     has one (the plant: 1 for a flight that did not complete); 2 for bad parameters; 1, with
-    every thread's stack on stderr, when tearing down takes over ``teardown_s``. ``known``
-    (default: the factory's ``KNOWN``): every name a node of the graph declares, to refuse
-    the others (:func:`check_arguments`)."""
+    every thread's stack on stderr, when tearing down takes over ``teardown_s``. The node
+    (``factory``, whose ``NODE_NAME`` is its default name) gets the values its command line
+    gives it (:func:`start_overrides`) as ``parameter_overrides``; ``known`` (default: the
+    factory's ``KNOWN``): every name a node of the graph declares, to refuse the others
+    (:class:`~hfv_plant.ros.params.ParamNode`)."""
     environment.configure()
     args = list(sys.argv if args is None else args)
     prog = os.path.basename(args[0])
@@ -147,22 +112,23 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
               f"Parameters: ros2 param describe while it runs, or docs/parameters.md of hfv_control.")
         return 0
     try:
-        check_arguments(args, Schema.of(getattr(factory, "SPECS", ())),
-                        known if known is not None else getattr(factory, "KNOWN", None))
-    except ParameterError as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
-        return 2
-    try:
-        signals.rclpy_init(args)
+        signals.rclpy_init(args)  # rcl reads the ROS arguments first: a malformed rule is its to refuse
     except Exception as e:  # noqa: BLE001 - rcl reports a malformed --ros-args here
         print(f"{prog}: error: cannot start: {str(e).strip().splitlines()[0]}", file=sys.stderr)
+        return 2
+    try:
+        overrides = start_overrides(args, factory.NODE_NAME)
+    except arguments.ArgumentError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
         return 2
     saved = signals.install(keep=True)
     node = ex = None
     try:
         try:
-            node = factory()
-        except ParameterError as e:
+            node = factory(parameter_overrides=overrides,
+                           known=known if known is not None else getattr(factory, "KNOWN", None))
+        except (ParameterError, InvalidParameterTypeException, InvalidParameterValueException) as e:
             print(f"{prog}: error: {e}", file=sys.stderr)
             return 2
         if signals.stop_requested():

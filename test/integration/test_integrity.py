@@ -355,8 +355,9 @@ from hfv_plant.ros import spin
 
 class Stuck(Node):
     \"\"\"a node whose teardown never returns\"\"\"
-    def __init__(self):
-        super().__init__("stuck_" + sys.argv[1])
+    NODE_NAME = "stuck"
+    def __init__(self, parameter_overrides=(), known=None):
+        super().__init__("stuck_" + sys.argv[1], parameter_overrides=parameter_overrides)
         self.finished = Future()
         self.finished.set_result(None)  # done at once: straight to the teardown
 
