@@ -270,12 +270,19 @@ def sense_batch(cfg, st, keys, k, x, qd, out, qout):
 # --- tracking metrics, streaming (one sample at a time, constant memory) ---------------------------
 #: state: r, band, window start, n, y0, step, threshold, finite, outside at the last sample,
 #: an outside sample since the last inside one, t after the last outside sample, ever outside,
-#: ess, max of e * sign(step)
-T_R, T_BAND, T_WSTART, T_N, T_Y0, T_STEP, T_THR, T_FINITE, T_OUT, T_PENDING, T_TAFTER, T_EVER, T_ESS, T_OVMAX = \
-    range(14)
-T_SIZE = 14
-#: results: settled (1, 0, or -1: a regulation channel, no step), ts, ess, ov (NaN: none), step
+#: ess, max of e * sign(step), when the channel departed (NaN: it has not)
+T_R, T_BAND, T_WSTART, T_N, T_Y0, T_STEP, T_THR, T_FINITE, T_OUT, T_PENDING, T_TAFTER, T_EVER, T_ESS, T_OVMAX, \
+    T_DEPARTED = range(15)
+T_SIZE = 15
+#: results of a channel: settled (1, 0, or -1: a regulation channel, no step), ts, ess, ov (NaN:
+#: none), step, when it departed (NaN: it did not)
+R_SETTLED, R_TS, R_ESS, R_OV, R_STEP, R_DEPARTED = range(6)
+TRACK_SIZE = 6
 SETTLED, NOT_SETTLED, NO_STEP = 1.0, 0.0, -1.0
+#: A channel has *departed* from the first sample whose error exceeds this (rad; rad/s for q) or
+#: that is not finite: every table says "diverged" of it, a campaign counts it apart, the plant
+#: ends the flight there (hfv_plant.metrics).
+DEPARTED_RAD = 1.0
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -288,6 +295,7 @@ def track_init(st, r, band_pct, window_start):
     st[T_WSTART] = window_start
     st[T_FINITE] = 1.0
     st[T_OVMAX] = -math.inf
+    st[T_DEPARTED] = math.nan
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -296,6 +304,8 @@ def track(st, t, y):
     if not math.isfinite(y):
         st[T_FINITE] = 0.0
     e = y - st[T_R]
+    if not abs(e) <= DEPARTED_RAD and math.isnan(st[T_DEPARTED]):  # NaN compares False: departed too
+        st[T_DEPARTED] = t
     if st[T_N] == 0.0:
         st[T_Y0] = y
         st[T_STEP] = st[T_R] - y
@@ -319,27 +329,29 @@ def track(st, t, y):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def track_result(st, out):
-    """``out = [settled, ts, ess, ov, step]`` (see :data:`SETTLED`; NaN where there is no value):
+    """``out[:TRACK_SIZE] = [settled, ts, ess, ov, step, departed]`` (see :data:`SETTLED` and
+    :data:`DEPARTED_RAD`; NaN where there is no value):
     ts is the first time after which the error stays within the band, ess the largest error
     in the window, ov the overshoot beyond the command in % of the step; a diverged channel
     (a non-finite sample) is not settled and has no ess. Settled means within the band over
     the whole window (ess within it), not only at the last sample: a channel that limit-cycles
     through the band, or enters it in the window, is not settled."""
     step = st[T_STEP]
-    out[4] = step
+    out[R_STEP] = step
+    out[R_DEPARTED] = st[T_DEPARTED]
     nan = math.nan
     if st[T_FINITE] == 0.0:
-        out[0], out[1], out[2], out[3] = NOT_SETTLED, nan, nan, nan
+        out[R_SETTLED], out[R_TS], out[R_ESS], out[R_OV] = NOT_SETTLED, nan, nan, nan
         return
-    out[2] = st[T_ESS]
+    out[R_ESS] = st[T_ESS]
     if abs(step) <= 1e-12:
-        out[0], out[1], out[3] = NO_STEP, nan, nan
+        out[R_SETTLED], out[R_TS], out[R_OV] = NO_STEP, nan, nan
         return
     if st[T_OUT] != 0.0 or st[T_ESS] > st[T_THR]:
-        out[0], out[1] = NOT_SETTLED, nan
+        out[R_SETTLED], out[R_TS] = NOT_SETTLED, nan
     else:
-        out[0], out[1] = SETTLED, st[T_TAFTER]
-    out[3] = max(0.0, st[T_OVMAX] / abs(step) * 100.0)
+        out[R_SETTLED], out[R_TS] = SETTLED, st[T_TAFTER]
+    out[R_OV] = max(0.0, st[T_OVMAX] / abs(step) * 100.0)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -529,9 +541,10 @@ W_T = W_I + I_SIZE
 W_FIXED = W_T + T_SIZE
 
 
-#: What a run returns besides its records: theta's [settled, ts, ess, ov, step], then the RMS of
-#: the elevator flown and of its rate (what the actuator is asked to do).
-RESULT_SIZE = 7
+#: What a run returns besides its records: theta's results (R_*), then the RMS of the elevator
+#: flown and of its rate (what the actuator is asked to do).
+R_RMS_U, R_RMS_RATE = TRACK_SIZE, TRACK_SIZE + 1
+RESULT_SIZE = TRACK_SIZE + 2
 #: Law kinds (the inversion the controller runs).
 AFFINE, INDI = 0, 1
 #: Where INDI takes its previous input from (hfv_control.core.laws.U_SOURCES).
@@ -632,8 +645,8 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
         for i in range(3):
             d_held[i] = d[i]
     track_result(tr, result)
-    result[5] = math.sqrt(sum_u2 / max(n, 1))
-    result[6] = math.sqrt(sum_rate2 / max(n, 1))
+    result[R_RMS_U] = math.sqrt(sum_u2 / max(n, 1))
+    result[R_RMS_RATE] = math.sqrt(sum_rate2 / max(n, 1))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)

@@ -53,12 +53,14 @@ def render(head: Sequence[str], rows: Sequence[Sequence[str]], *, left: int | It
     return "\n".join([line(head), "  ".join("-" * w for w in widths)] + [line(r) for r in rows])
 
 
-def fmt_ts(settled, ts, ess) -> str:
-    if diverged(ess):
+def fmt_ts(m: Mapping) -> str:
+    """A channel's settling cell from its metrics (a ChannelMetrics dict): diverged, not
+    settled, the time, or '-' for a channel with no step."""
+    if diverged(m):
         return "diverged"
-    if settled is None:
+    if m["settled"] is None:
         return "-"
-    return f"{ts:.2f} s" if settled else "not settled"
+    return f"{m['ts_s']:.2f} s" if m["settled"] else "not settled"
 
 
 def fmt_num(v, spec: str) -> str:
@@ -71,7 +73,7 @@ def fmt_num(v, spec: str) -> str:
 
 def channel_table(result: Mapping) -> str:
     """One run: a row per channel."""
-    rows = [[name, fmt_ts(m["settled"], m["ts_s"], m["ess"]), fmt_num(m["ess"], ".3e"),
+    rows = [[name, fmt_ts(m), fmt_num(m["ess"], ".3e"),
              fmt_num(m["ov_pct"], ".2f") + (" %" if m["ov_pct"] is not None else "")]
             for name, m in result["channels"].items()]
     return render(["channel", "ts", "ess (rad)", "ov"], rows)
@@ -81,9 +83,9 @@ def _summary_cells(s: Mapping, channels: Mapping | None = None) -> list[str]:
     """``s``: a run's summary; ``channels``: its channels' metrics, which say whether a run with no
     scored step (theta_c = 0, metrics.channels = []) diverged anyway."""
     if not s["channels"]:  # nothing scored settles or not: the run may still have departed
-        ts_max = "diverged" if any(diverged(m.get("ess")) for m in (channels or {}).values()) else "no step"
+        ts_max = "diverged" if any(diverged(m) for m in (channels or {}).values()) else "no step"
     else:
-        ts_max = ("diverged" if diverged(s["ess_max"]) else
+        ts_max = ("diverged" if diverged(s) else
                   "not settled" if not s["all_settled"] else f"{s['ts_max_s']:.2f}")
     return [ts_max, fmt_num(s["ts_min_s"], ".2f"), fmt_num(s["ess_max"], ".1e"), fmt_num(s["ess_min"], ".1e"),
             fmt_num(s["ov_max_pct"], ".2f"), fmt_num(s["ov_min_pct"], ".2f")]

@@ -16,6 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hfv_kernels import K
 from hfv_control.sim.offline import ACTUATOR_KEYS, simulate_batch
 
 
@@ -30,7 +31,7 @@ def settles(p: Mapping[str, Any], delays) -> np.ndarray:
     """Whether theta settles, for each of ``delays`` (one batch)."""
     base = assumed_nominal(p)
     batch = simulate_batch([{**base, "elevator_delay_steps": int(n)} for n in delays], record="theta")
-    return batch.theta_results[:, 0] == 1.0
+    return batch.theta_results[:, K.R_SETTLED] == K.SETTLED
 
 
 def first_unsettling_delay(p: Mapping[str, Any], n_max: int = 1000, width: int = 8) -> int | None:

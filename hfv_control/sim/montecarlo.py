@@ -39,7 +39,7 @@ The sensor noise is keyed by a run's ``seed``: ``S + i`` when ``delta_iy`` is va
 ``S`` for every run, so ``--vary sensor_noise`` without ``delta_iy`` scales one noise
 realisation instead of drawing a new one per run.
 
-A run whose theta diverged (no ess, or one above 1 rad: ``hfv_plant.metrics.DIVERGED_RAD``)
+A run whose theta diverged (its error past 1 rad at some step, or not finite: ``hfv_plant.metrics``)
 is counted (``diverged_rate``, the table's "diverged" column), is the law's worst run, and is
 left out of the statistics of ess, ov and the activity, whose worst then reads "diverged":
 statistics of the runs that stayed are never shown as the campaign's worst.
@@ -59,7 +59,7 @@ from tqdm import tqdm
 
 from hfv_plant.schema import ParameterError, parse_assignment
 
-from hfv_plant.metrics import DIVERGED_RAD
+from hfv_kernels import K
 from hfv_control.sim.offline import ACTUATOR_KEYS
 from hfv_control.sim.scenarios import SCENARIOS, run_parameters
 from hfv_control.core.laws import LAWS
@@ -109,7 +109,7 @@ METRICS = ("ts_s", "ess", "ov_pct")
 #: Elevator activity per run: RMS of the elevator flown and of its rate.
 ACTIVITY = ("u_rms_deg", "rate_rms_deg_s")
 #: What a chunk brings back per run (:func:`run_chunk`) and the statistics are taken on.
-COLUMNS = ("iy_ratio", "settled", "ts_s", "ess", "ov_pct", *ACTIVITY)
+COLUMNS = ("iy_ratio", "settled", "departed_s", "ts_s", "ess", "ov_pct", *ACTIVITY)
 METRIC_LABELS = {"ts_s": "ts (s)", "ess": "ess (rad)", "ov_pct": "ov (%)", "u_rms_deg": "u rms (deg)",
                  "rate_rms_deg_s": "u' rms (deg/s)"}
 
@@ -334,7 +334,8 @@ class ChunkTask:
 #: The per-run table's columns: the run's draws, then its metrics (``CHANNELS`` expand a
 #: per-channel draw into one column each in a CSV).
 PER_RUN = ("draw_seed", "seed", "iy_ratio", "delta_mu_deg", "disturbance_phase_rad", "disturbance_scale",
-           "elevator_delay_steps", "elevator_bandwidth_rad_s", "sensor_noise_std", "settled", *METRICS, *ACTIVITY)
+           "elevator_delay_steps", "elevator_bandwidth_rad_s", "sensor_noise_std", "settled", "departed_s", *METRICS,
+           *ACTIVITY)
 CHANNELS = ("alpha", "q", "theta")
 #: The per-run draws that are one value per channel.
 PER_CHANNEL = ("disturbance_phase_rad", "sensor_noise_std")
@@ -367,6 +368,7 @@ def per_run_table(task: ChunkTask, res: Mapping[str, np.ndarray]) -> dict[str, l
                                      for o in over],
         "sensor_noise_std": [list(o.get("sensor.noise_std", base["sensor.noise_std"])) for o in over],
         "settled": settled.tolist(),
+        "departed_s": finite(res["departed_s"]),
         "ts_s": [None if not s_ else float(t) for s_, t in zip(settled, ts)],
         "ess": finite(res["ess"]),
         "ov_pct": finite(res["ov_pct"]),
@@ -441,10 +443,10 @@ def run_chunk(task: ChunkTask, *, parallel: bool = False) -> dict[str, np.ndarra
     ps = [SCHEMA.resolve(o, base=task.base) for o in task.overrides]
     batch = simulate_batch(ps, record="theta", parallel=parallel)
     res = batch.theta_results
-    settled = res[:, 0] == 1.0
-    return {"iy_ratio": np.asarray(batch.iy_ratio, float),
-            "settled": settled, "ts_s": np.where(settled, res[:, 1], math.nan), "ess": res[:, 2],
-            "ov_pct": res[:, 3], "u_rms_deg": np.degrees(res[:, 5]), "rate_rms_deg_s": np.degrees(res[:, 6])}
+    settled = res[:, K.R_SETTLED] == K.SETTLED
+    return {"iy_ratio": np.asarray(batch.iy_ratio, float), "settled": settled, "departed_s": res[:, K.R_DEPARTED],
+            "ts_s": np.where(settled, res[:, K.R_TS], math.nan), "ess": res[:, K.R_ESS], "ov_pct": res[:, K.R_OV],
+            "u_rms_deg": np.degrees(res[:, K.R_RMS_U]), "rate_rms_deg_s": np.degrees(res[:, K.R_RMS_RATE])}
 
 
 # -- progress ----------------------------------------------------------------
@@ -625,15 +627,16 @@ def margin_ratio(settled: np.ndarray, ts: np.ndarray, ess: np.ndarray, ov: np.nd
     return np.where(settled, np.maximum(r, np.nan_to_num(ts, nan=0.0) / MARGINS["ts_s"]), np.inf)
 
 
-def departed(ess: np.ndarray) -> np.ndarray:
-    """Per run: theta diverged (its ess non-finite or above ``DIVERGED_RAD``, as every table says)."""
-    return ~np.isfinite(ess) | (ess > DIVERGED_RAD)
+def departed(departed_s: np.ndarray) -> np.ndarray:
+    """Per run: theta diverged (it has a departure time: ``hfv_plant.metrics.diverged``, as every
+    table says)."""
+    return np.isfinite(departed_s)
 
 
-def worst_run(settled: np.ndarray, ts: np.ndarray, ess: np.ndarray, ov: np.ndarray) -> int:
+def worst_run(settled: np.ndarray, ts: np.ndarray, ess: np.ndarray, ov: np.ndarray, departed_s: np.ndarray) -> int:
     """Index of the worst run: a diverged one if any (the first), else an unsettled one (the
     largest ess/ov margin ratio), else the largest margin ratio of ts, ess and ov."""
-    div = departed(ess)
+    div = departed(departed_s)
     if div.any():
         return int(np.flatnonzero(div)[0])
     r_nots = np.maximum(ess / MARGINS["ess"], np.nan_to_num(ov, nan=0.0) / MARGINS["ov_pct"])
@@ -666,9 +669,10 @@ def summarise(c: Campaign, columns: Mapping[str, Mapping[str, np.ndarray]], *, e
         cat = columns[law]
         settled, ts, ess, ov = cat["settled"], cat["ts_s"], cat["ess"], cat["ov_pct"]
         ratio = margin_ratio(settled, ts, ess, ov)
-        # a run that diverged (no ess, or above 1 rad) is counted, and left out of the statistics of
-        # ess and ov, whose worst is then "diverged" (None), never the worst of the others
-        div = departed(ess)
+        # a run that diverged (its error past 1 rad, or not finite) is counted, and left out of the
+        # statistics of ess and ov, whose worst is then "diverged" (None), never the worst of the others
+        dep = cat["departed_s"]
+        div = departed(dep)
         kept = ~div
         stats = {"ts_s": _stats(ts[settled]), "ess": _stats(ess[kept]), "ov_pct": _stats(ov[kept & np.isfinite(ov)])}
         for m in ACTIVITY:
@@ -681,14 +685,15 @@ def summarise(c: Campaign, columns: Mapping[str, Mapping[str, np.ndarray]], *, e
         worst: dict[str, Any] = {}
         for m in (*METRICS, *ACTIVITY):
             if (m == "ts_s" and not settled.all()) or (m != "ts_s" and div.any()):
-                i = worst_run(settled, ts, ess, ov)  # the worst of the unsettled (or diverged) runs
+                i = worst_run(settled, ts, ess, ov, dep)  # the worst of the unsettled (or diverged) runs
             else:
                 v = np.where(np.isfinite(cat[m]), cat[m], -np.inf)
                 i = int(np.argmax(v))
             worst[m] = {"run": i, "seed": c.draw_seed(i), "value": None if not np.isfinite(cat[m][i]) else
                         float(cat[m][i])}
-        iw = worst_run(settled, ts, ess, ov)
+        iw = worst_run(settled, ts, ess, ov, dep)
         worst["overall"] = {"run": iw, "seed": c.draw_seed(iw), "settled": bool(settled[iw]),
+                            "departed_s": float(dep[iw]) if np.isfinite(dep[iw]) else None,
                             "ts_s": None if not settled[iw] else float(ts[iw]),
                             "ess": float(ess[iw]) if np.isfinite(ess[iw]) else None,
                             "ov_pct": None if not np.isfinite(ov[iw]) else float(ov[iw]),

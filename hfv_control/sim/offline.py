@@ -15,6 +15,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from hfv_kernels import K
 from hfv_plant import metrics
 from hfv_plant.actuator import Actuator
 from hfv_plant.disturbance import disturbance_cfgs
@@ -100,7 +101,8 @@ class BatchRun:
     iy_ratio: np.ndarray
     t: np.ndarray
     r: np.ndarray
-    #: theta's metrics per run, as the kernel streams them: (N, 5) [settled, ts, ess, ov, step]
+    #: theta's metrics and the elevator activity per run, as the kernel streams them: (N,
+    #: RESULT_SIZE), offsets ``hfv_kernels.step.R_*``
     theta_results: np.ndarray = field(repr=False)
     x: np.ndarray | None = None
     x_meas: np.ndarray | None = None
@@ -137,7 +139,7 @@ class BatchRun:
 
     def activity(self, i: int) -> tuple[float, float]:
         """Run ``i``'s elevator activity: the RMS of the elevator flown (rad) and of its rate (rad/s)."""
-        return float(self.theta_results[i, 5]), float(self.theta_results[i, 6])
+        return float(self.theta_results[i, K.R_RMS_U]), float(self.theta_results[i, K.R_RMS_RATE])
 
 
 def simulate_batch(ps: Sequence[Mapping[str, Any]], *, record: str = "full", parallel: bool = False,

@@ -18,6 +18,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from hfv_kernels import K
 from hfv_plant.plant import period_ns
 
 from hfv_control.core.laws import LAWS
@@ -45,14 +46,12 @@ def law_card(law: str, *, runs: int = 100, n_max: int = 400) -> dict[str, Any]:
     card["realistic_margins"] = analysis.analyze(real, "discrete")
     batch = simulate_batch([dict(real, seed=s) for s in range(runs)], record="theta")
     res = batch.theta_results
-    first = res[0]
     card["realistic"] = {
-        "seed0": {"settled": bool(first[0] == 1.0), "ts_s": float(first[1]) if first[0] == 1.0 else None,
-                  "ess": _finite(first[2]), "ov_pct": _finite(first[3])},
+        "seed0": batch.theta_metrics(0).as_dict(),
         "runs": runs,
-        "settle_rate": float(np.mean(res[:, 0] == 1.0)),
-        "u_rms_deg": _finite(np.degrees(np.mean(res[:, 5]))),
-        "rate_rms_deg_s": _finite(np.degrees(np.mean(res[:, 6]))),
+        "settle_rate": float(np.mean(res[:, K.R_SETTLED] == K.SETTLED)),
+        "u_rms_deg": _finite(np.degrees(np.mean(res[:, K.R_RMS_U]))),
+        "rate_rms_deg_s": _finite(np.degrees(np.mean(res[:, K.R_RMS_RATE]))),
     }
     return card
 
@@ -89,7 +88,7 @@ def _pm(m: Mapping[str, Any]) -> str:
 def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
     """The scorecard as two tables (margins; the realistic flight) and the notes."""
     from hfv_control.io.report import fmt_ts, render
-    from hfv_plant.metrics import diverged as departed
+    from hfv_plant.metrics import diverged
     head1 = ["law", "k range (cont)", "PM deg@rad/s (cont)", "DM ms (cont)", "k range (disc)",
              "PM deg@rad/s (disc)", "DM ms (disc)", "settles to ms", f"DM ms ({card['realistic_scenario']})"]
     head2 = ["law", "theta ts s", "ess rad", "ov %", "settled", "u rms deg", "u' rms deg/s"]
@@ -99,10 +98,10 @@ def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
         rows1.append([law, _gain(mc), _pm(mc), _ms(mc["delay_margin_s"]), _gain(md), _pm(md),
                       _ms(md["delay_margin_s"]), _ms(c["largest_settling_delay_s"]), _ms(mr["delay_margin_s"])])
         r, s0 = c["realistic"], c["realistic"]["seed0"]
-        diverged = departed(s0["ess"])  # no ess or ov shown
-        rows2.append([law, fmt_ts(s0["settled"], s0["ts_s"], s0["ess"]).removesuffix(" s"),
-                      "-" if diverged else f"{s0['ess']:.2e}",
-                      "-" if diverged or s0["ov_pct"] is None else f"{s0['ov_pct']:.2f}",
+        gone = diverged(s0)  # no ess or ov shown
+        rows2.append([law, fmt_ts(s0).removesuffix(" s"),
+                      "-" if gone else f"{s0['ess']:.2e}",
+                      "-" if gone or s0["ov_pct"] is None else f"{s0['ov_pct']:.2f}",
                       f"{100 * r['settle_rate']:.0f} %", "-" if r["u_rms_deg"] is None else f"{r['u_rms_deg']:.3f}",
                       "-" if r["rate_rms_deg_s"] is None else f"{r['rate_rms_deg_s']:.2f}"])
         said: dict[str, list[str]] = {}

@@ -50,13 +50,14 @@ def final_adaptation(p) -> tuple[tuple | None, str | None]:
     from hfv_control.sim.offline import simulate
     run = simulate(p)
     theta = [float(v) for v in run.theta1[-1].reshape(-1)[:3]], float(run.theta2[-1])
-    ess = run.score()["channels"]["theta"]["ess"]
+    theta_m = run.score()["channels"]["theta"]
+    ess = theta_m["ess"]
     how = "not finite" if ess is None else f"{ess:.3g} rad"
     if not all(math.isfinite(v) for v in (*theta[0], theta[1])):
         raise RuntimeError(f"law {p['law']}: the offline flight diverged (theta's ess {how}) and its final Theta is"
                            f" not finite: no loop to analyse; use --adaptation initial")
     note = (f"{p['law']}: the offline flight diverged (theta's ess {how}): its final Theta is where the"
-            f" projection held the adaptation as it departed") if diverged(ess) else None
+            f" projection held the adaptation as it departed") if diverged(theta_m) else None
     return theta, note
 
 

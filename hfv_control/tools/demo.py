@@ -139,7 +139,7 @@ def _in_workers(tasks, jobs: int, by_index: dict) -> None:
 
 def _line(i: int, total: int, scenario: str, law: str, res: dict, seconds: float) -> str:
     th = res["channels"]["theta"]
-    ts = fmt_ts(th["settled"], th["ts_s"], th["ess"])
+    ts = fmt_ts(th)
     return (f"[{i + 1}/{total}] {scenario:<12} {law:<14} theta: ts {ts:<12} ess {fmt_num(th['ess'], '.2e')} rad"
             f"  ov {fmt_num(th['ov_pct'], '.2f')} %   ({seconds:.1f} s)")
 

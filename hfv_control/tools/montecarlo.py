@@ -72,7 +72,7 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
     print(file=out)
     m = res["margins"]
     print(f"theta's ts, ess, ov; ts statistics are over the settled runs, ess, ov and the activity over those"
-          f" that did not diverge (ess above {DIVERGED_RAD:g} rad, or none); 'in spec' = ts <= {m['ts_s']:g} s,"
+          f" that did not diverge (an error past {DIVERGED_RAD:g} rad, or not finite); 'in spec' = ts <= {m['ts_s']:g} s,"
           f" ess <= {m['ess']:g} rad and ov <= {m['ov_pct']:g} % (docs/design.md, metrics). u, u': RMS of the"
           f" elevator flown and of its rate over the flight.", file=out)
     if res.get("ranges"):
@@ -83,7 +83,7 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
           " ov/3 %):", file=out)
     for law, r in res["results"].items():
         w = r["worst"]["overall"]
-        ts = fmt_ts(w["settled"], w["ts_s"], w["ess"])
+        ts = fmt_ts(w)
         ov = "-" if w["ov_pct"] is None else f"{fmt_num(w['ov_pct'], '.2f')} %"
         ess = fmt_num(w["ess"], ".2e")  # none: the ts cell says diverged
         print(f"  {law}: seed {w['seed']} (Iy/Iy0 {w['iy_ratio']:.4f}; ts {ts}, ess {ess}, ov {ov})",
@@ -100,7 +100,7 @@ def per_run_columns(res: Mapping, metrics: Sequence[str]) -> dict[str, dict[str,
         out = {}
         for law in laws:
             pr = res["results"][law]["per_run"]
-            stayed = [not diverged(e) for e in pr["ess"]]
+            stayed = [d is None for d in pr["departed_s"]]
             out[law] = {m: np.array([x for x, ok in zip(pr[m], stayed) if ok and x is not None], float)
                         for m in metrics}
         return out
@@ -109,7 +109,7 @@ def per_run_columns(res: Mapping, metrics: Sequence[str]) -> dict[str, dict[str,
     with open(res["per_run_file"], newline="") as f:
         for row in csv.DictReader(f):
             cols = got.get(row["law"])
-            if cols is not None and not diverged(float(row["ess"]) if row["ess"] else None):
+            if cols is not None and not row["departed_s"]:
                 for m in metrics:
                     if row[m]:
                         cols[m].append(float(row[m]))

@@ -57,7 +57,7 @@ def rows_table(results) -> str:
         bag = r["bag"] if len(r["bag"]) <= 40 else "..." + r["bag"][-37:]  # its end names it
         row = [bag, str(r["scenario"]), str(r["law"]) + ("" if parameters_known(r) else " (parameters?)")]
         if r["complete"]:
-            row += [fmt_ts(th["settled"], th["ts_s"], th["ess"]), fmt_num(th["ess"], ".2e"), fmt_num(th["ov_pct"], ".2f")]
+            row += [fmt_ts(th), fmt_num(th["ess"], ".2e"), fmt_num(th["ov_pct"], ".2f")]
         else:
             row += [describe_incomplete(r), "", ""]
         rows.append(row)

@@ -190,3 +190,25 @@ def test_score_channels():
     assert ch["q"]["ess"] == pytest.approx(0.001 * 18 * math.exp(-18))
     assert out["summary"]["ts_max_s"] == ch["theta"]["ts_s"]
     assert out["summary"]["ts_min_s"] == ch["alpha"]["ts_s"]
+
+
+def test_a_channel_departs_at_its_first_error_past_one_radian_whatever_follows():
+    """One definition of departed (hfv_plant.metrics.diverged, the plant, every table and the
+    campaigns): the first sample whose error exceeds DIVERGED_RAD, or that is not finite. An
+    exponential divergence e(t) = 0.01 exp(5 t) passes 1 rad at t = ln(100) / 5 = 0.921 s."""
+    from hfv_plant.metrics import DIVERGED_RAD, diverged
+    assert DIVERGED_RAD == 1.0
+    e = 0.01 * np.exp(5.0 * T[:2001])
+    m = channel_metrics(T[:2001], 0.05 + e, 0.05)
+    t_cross = math.log(100.0) / 5.0
+    assert t_cross <= m.departed_s < t_cross + H + 1e-12 and diverged(m) and diverged(m.as_dict())
+    # back inside afterwards: still departed (the flight left the envelope)
+    y = np.where((T > 1.0) & (T < 1.5), 2.0, 0.05 * (1.0 - np.exp(-5.0 * T)))
+    m = channel_metrics(T, y, 0.05)
+    assert m.departed_s == pytest.approx(1.0 + H) and diverged(m)
+    # a NaN departs at its sample; a bounded flight never does
+    y = np.full(T.shape, 0.05)
+    y[300] = np.nan
+    assert channel_metrics(T, y, 0.05).departed_s == pytest.approx(0.3)
+    m = channel_metrics(T, 0.05 * (1.0 - np.exp(-2.0 * T)), 0.05)
+    assert m.departed_s is None and not diverged(m)
