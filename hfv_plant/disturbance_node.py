@@ -40,6 +40,7 @@ class DisturbanceInjector(ParamNode):
         if not self.joined and ns > 0:  # started or restarted mid-flight: d(t) needs no history
             self.get_logger().warning(f"joining a run in progress at t = {ns * 1e-9:.6f} s")
         self.joined = True
+        self.take_effect(ns)
         self.pub.send(ns, self.profile(ns * 1e-9))
 
 

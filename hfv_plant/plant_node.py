@@ -1,18 +1,26 @@
 """Plant node: owns simulation time and integrates the truth model.
 
 Lockstep: publish ``x_k`` (stamped ``t_k``), wait for ``u_k`` and ``d_k`` with that stamp,
-integrate to ``t_{k+1}``, repeat. Realtime: step on a wall timer with the latest inputs held.
-How inputs are taken is one policy object per mode (:class:`LockstepInputs`,
-:class:`RealtimeInputs`); the stepping itself is the same.
+integrate to ``t_{k+1}``, repeat. Realtime: step on absolute deadlines of the monotonic clock
+(:class:`hfv_plant.ros.pacing.Pacer`, a thread of its own) with the latest inputs held, and
+measure the loop (tick lateness, input latency, late inputs, the achieved rate): a flight that
+misses ``realtime.*``'s thresholds ends ``realtime_missed``, not ``completed``. How inputs are
+taken is one policy object per mode (:class:`LockstepInputs`, :class:`RealtimeInputs`); the
+stepping itself is the same.
 
-One flight per graph: before its first step, and while it flies, the plant checks that no
-other plant publishes its state topic (the same namespace on the same domain would answer
-each other's steps) and refuses or stops with a message saying so.
+One flight per graph, one law per flight: before its first step, and while it flies, the plant
+checks that no other plant publishes its state topic (the same namespace on the same domain
+would answer each other's steps) and that each loop topic has one publishing node (a second
+controller left running would fly a mix of two laws), and refuses or stops with a message
+naming the nodes. A flight whose theta leaves the command by more than
+``hfv_plant.metrics.DIVERGED_RAD`` has departed: the plant ends it there, ``diverged``.
 """
 from __future__ import annotations
 
 import json
+import threading
 import time
+from array import array
 from typing import Any, Mapping
 
 import numpy as np
@@ -29,6 +37,7 @@ from hfv_plant import topics as T
 from hfv_plant.ros import messages as M
 from hfv_plant.ros.diagnostics import ERROR, OK, WARN
 from hfv_plant.ros.environment import domain_id
+from hfv_plant.ros.pacing import Pacer, percentiles_us
 from hfv_plant.ros.params import ParamNode
 from hfv_plant.ros.spin import run_node, warm_in_background
 from hfv_plant.ros.timers import wall_timer
@@ -37,10 +46,16 @@ from hfv_plant.specs import ACTUATOR_SPECS, LOOP_SPECS, PLANT_NODE_SPECS, RUN_SP
 
 SPECS = (VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + LOOP_SPECS + ACTUATOR_SPECS + SENSOR_SPECS
          + PLANT_NODE_SPECS)
-#: Realtime health: an achieved rate below this share of the target, or late inputs in more
-#: than this share of a diagnostics period's steps, is an ERROR (any shortfall is a WARN).
+#: Realtime health on /diagnostics: an achieved rate below this share of the target, or late
+#: inputs in more than this share of a diagnostics period's steps, is an ERROR (a shortfall
+#: against the flight's own thresholds, realtime.*, is a WARN).
 RATE_ERROR_SHARE = 0.9
 LATE_ERROR_SHARE = 0.1
+#: The loop topics and how many nodes may publish each: one (the plant's own, the controller's,
+#: the injector's), at most one (the estimate: a law without the observer flies without one).
+ONE_PUBLISHER = ((T.ELEVATOR_CMD, 1), (T.DISTURBANCE, 1), (T.ESTIMATE, 0), (T.ADAPTATION_TOPIC, 0))
+#: Realtime: how many of the last states' send times are kept, to time the inputs answering them.
+SENT_RING = 4096
 #: How long a plant that refused to fly (a clash) stays in the graph, so that the other
 #: plant surely sees it and stops too.
 CONFLICT_LINGER_S = 3.0
@@ -76,12 +91,22 @@ class LockstepInputs(_HeldInputs):
         self.cmd: dict[int, tuple[float, int]] = {}
         self.dist: dict[int, np.ndarray] = {}
         self.held: set[str] = set()
+        self.ever_held: set[str] = set()  # its late inputs may come after the plant went on
 
     def accept(self, topic: str, ns: int) -> bool:
+        """An input for the current step or a later one. One for a step already taken, or a second
+        one for a step, on a topic never held, has a second publisher behind it (in lockstep every
+        publisher answers every state): the flight ends, a conflict naming them."""
         now_ns = self.plant.k * self.plant.h_ns
-        if ns < now_ns:
-            self.plant.diag.count("stale_" + _short(topic), f"dropped stale {topic} stamped {ns * 1e-9:.6f} s"
-                                  f" (now at {now_ns * 1e-9:.6f} s)")
+        again = ns in (self.cmd if topic == T.ELEVATOR_CMD.name else self.dist)
+        if ns < now_ns or again:
+            if topic not in self.ever_held:
+                twins = self.plant.second_publisher(topic)
+                if twins is not None:
+                    self.plant.finish("conflict", twins)
+                    return False
+            self.plant.diag.count("stale_" + _short(topic), f"dropped {'stale' if not again else 'repeated'} {topic}"
+                                  f" stamped {ns * 1e-9:.6f} s (now at {now_ns * 1e-9:.6f} s)")
             return False
         return True
 
@@ -117,6 +142,7 @@ class LockstepInputs(_HeldInputs):
         pl.diag.count("timeouts", msg, level=ERROR)
         if pl.p["lockstep.on_timeout"] == "hold":
             self.held.update(missing)
+            self.ever_held.update(missing)
             pl.get_logger().warning(f"holding the last {' and '.join(missing)} until it is published again")
             pl.advance()
         else:
@@ -132,36 +158,54 @@ class LockstepInputs(_HeldInputs):
 class RealtimeInputs(_HeldInputs):
     """Realtime: the newest input wins however late it is, and is held until the next one.
 
-    Only an input older than the last accepted on its topic is dropped. A late one (stamped
-    before the current step) is counted per topic; an input silent for ``step_timeout_s``
-    (wall) is reported as held, and its return too.
+    Only an input older than the last accepted on its topic is dropped. A step flown with an
+    input older than the state it answers (a command or disturbance stamped before ``t_k`` for
+    the step from ``t_k``) is *late*, counted per topic and per step; an input silent for
+    ``step_timeout_s`` (wall) is reported as held, and its return too. Each input's latency is
+    its arrival less the wall time its state was published.
     """
 
     def __init__(self, plant: "PlantNode"):
         self.plant = plant
         self.latest: dict[str, int] = {}
         self.heard = {t: time.monotonic() for t in INPUTS}
-        self.late = {t: 0 for t in INPUTS}
+        self.late = {t: 0 for t in INPUTS}  # steps flown with this input late
+        self.late_steps = 0  # steps flown with any input late
+        self.latency_ns = {t: array("q") for t in INPUTS}  # each input's, from its state's sending
         self.held: set[str] = set()
-        self._window = (0, {t: 0 for t in INPUTS}, 0, time.monotonic())  # steps, late, ticks, wall at last look
+        self._window = (0, 0, 0, time.monotonic())  # steps, late steps, ticks, wall at the last look
         self.last: tuple[int, str] = (OK, "")
 
     def accept(self, topic: str, ns: int) -> bool:
         if ns < self.latest.get(topic, -1):
             self.plant.diag.count("stale_" + _short(topic), f"dropped out-of-order {topic} stamped {ns * 1e-9:.6f} s")
             return False
+        now = time.monotonic_ns()
+        first = ns > self.latest.get(topic, -1)
         self.latest[topic] = ns
-        self.heard[topic] = time.monotonic()
-        if ns < self.plant.k * self.plant.h_ns:
-            self.late[topic] += 1
-            self.plant.diag.set("late_" + _short(topic), self.late[topic])
+        self.heard[topic] = now * 1e-9
+        k = ns // self.plant.h_ns
+        slot = k % SENT_RING
+        if first and self.plant.sent_k[slot] == k:
+            self.latency_ns[topic].append(now - int(self.plant.sent_ns[slot]))
         return True
 
     def command(self, ns: int, value: float, src: int) -> None:
         self.plant.u_last, self.plant.u_src_ns = np.array([value]), src
 
     def disturbance(self, ns: int, d: np.ndarray) -> None:
-        self.plant.d_last = d
+        self.plant.d_last, self.plant.d_src_ns = d, ns
+
+    def step(self, k: int) -> None:
+        """The step from ``t_k`` is about to be flown with the inputs held: count the late ones."""
+        pl = self.plant
+        now_ns = k * pl.h_ns
+        late = False
+        for topic, src in ((T.ELEVATOR_CMD.name, pl.u_src_ns), (T.DISTURBANCE.name, pl.d_src_ns)):
+            if src < now_ns:
+                self.late[topic] += 1
+                late = True
+        self.late_steps += late
 
     def watchdog(self) -> None:
         pl = self.plant
@@ -175,34 +219,60 @@ class RealtimeInputs(_HeldInputs):
                           " last one until it is published again", level=ERROR, log_every=1)
 
     def level(self) -> tuple[int, str]:
-        """WARN for any late input or an achieved rate below the target over the last period;
-        ERROR past :data:`LATE_ERROR_SHARE` / :data:`RATE_ERROR_SHARE`."""
+        """Over the last diagnostics period: WARN for an achieved rate or a share of late steps
+        short of the flight's thresholds (realtime.*); ERROR past :data:`LATE_ERROR_SHARE` /
+        :data:`RATE_ERROR_SHARE`."""
         pl = self.plant
+        pacer = pl.pacer
         steps0, late0, ticks0, wall0 = self._window
         now = time.monotonic()
-        steps, ticks = pl.k - steps0, pl.rt_ticks - ticks0
+        ticks = pacer.ticks if pacer is not None else 0
+        steps = pl.k - steps0
         if now - wall0 <= 0 or steps <= 0:  # no step since the last look (not started, or over)
             return self.last
-        late = {t: self.late[t] - late0[t] for t in INPUTS}
-        self._window = (pl.k, dict(self.late), pl.rt_ticks, now)
-        target = 1e9 / pl.h_ns
-        rate = ticks / (now - wall0)
-        worst_late = max(late.values()) / steps
+        late = self.late_steps - late0
+        self._window = (pl.k, self.late_steps, ticks, now)
+        target = pl.target_rate_hz()
+        rate = (ticks - ticks0) / (now - wall0)
+        share = late / steps
         level = OK
-        if rate < 0.99 * target or worst_late > 0:
+        if rate < pl.p["realtime.min_rate_pct"] / 100.0 * target or share > pl.p["realtime.max_late_pct"] / 100.0:
             level = WARN
-        if rate < RATE_ERROR_SHARE * target or worst_late > LATE_ERROR_SHARE:
+        if rate < RATE_ERROR_SHARE * target or share > LATE_ERROR_SHARE:
             level = ERROR
-        late_txt = ", ".join(f"{n} late {t}" for t, n in late.items() if n)
         self.last = (level, "" if level == OK else f"realtime: {rate:.0f} Hz of {target:.0f} Hz over the last"
-                     f" period" + (f"; {late_txt} in {steps} steps" if late_txt else ""))
+                     f" period" + (f"; {late} of {steps} steps flown with a late input" if late else ""))
         return self.last
 
     def report(self) -> dict:
-        pl = self.plant
-        wall = time.monotonic() - pl.rt_t0
-        return {"achieved_rate_hz": pl.rt_ticks / wall if wall > 0 else None, "target_rate_hz": 1e9 / pl.h_ns,
-                "worst_overrun_s": pl.rt_worst_overrun, "late_inputs": {_short(t): n for t, n in self.late.items()}}
+        """The flight's realtime figures and whether they meet its thresholds (``met``, and
+        what ``missed`` them)."""
+        pl, pacer = self.plant, self.plant.pacer
+        p = pl.p
+        steps = max(pl.k, 1)
+        rate = pacer.achieved_rate_hz() if pacer is not None else None
+        lateness = pacer.lateness_us() if pacer is not None else percentiles_us(np.empty(0))
+        target = pl.target_rate_hz()
+        late_pct = 100.0 * self.late_steps / steps
+        missed = []
+        if rate is None or rate < p["realtime.min_rate_pct"] / 100.0 * target:
+            missed.append(f"achieved {rate or 0:.1f} Hz, below {p['realtime.min_rate_pct']:g} % of {target:g} Hz")
+        if late_pct > p["realtime.max_late_pct"]:
+            missed.append(f"{self.late_steps} of {steps} steps ({late_pct:.2f} %) flown with a late input, more than"
+                          f" {p['realtime.max_late_pct']:g} %")
+        if lateness["max"] is not None and lateness["max"] > 1e3 * p["realtime.max_overrun_ms"]:
+            missed.append(f"a tick {lateness['max'] * 1e-3:.2f} ms late, more than {p['realtime.max_overrun_ms']:g} ms")
+        return {"realtime": {
+            "control_rate_hz": 1e9 / pl.h_ns, "speed": p["realtime.speed"], "target_rate_hz": target,
+            "achieved_rate_hz": rate, "tick_lateness_us": lateness, "overruns": pacer.overruns if pacer else 0,
+            "late_steps": self.late_steps, "late_steps_pct": late_pct,
+            "late_inputs": {_short(t): n for t, n in self.late.items()},
+            "input_latency_us": {_short(t): percentiles_us(np.frombuffer(v, dtype=np.int64))
+                                 for t, v in self.latency_ns.items()},
+            "scheduling": pacer.scheduling if pacer else "",
+            "thresholds": {"min_rate_pct": p["realtime.min_rate_pct"], "max_late_pct": p["realtime.max_late_pct"],
+                           "max_overrun_ms": p["realtime.max_overrun_ms"]},
+            "met": not missed, "missed": missed}}
 
 
 class PlantNode(ParamNode):
@@ -231,14 +301,18 @@ class PlantNode(ParamNode):
         self.running = False
         self.reference: np.ndarray | None = None  # the command the controller tracks (hfv/command)
         self._msg_clock = M.msg_type(T.CLOCK)()
+        #: the stepping and the inputs: the realtime loop steps in a thread of its own
+        self.lock = threading.RLock()
+        self.pacer: Pacer | None = None
+        self.k = 0
         self.rebuild()
+        #: when the last SENT_RING states went out (monotonic ns), by step modulo the ring
+        self.sent_k, self.sent_ns = np.full(SENT_RING, -1, dtype=np.int64), np.zeros(SENT_RING, dtype=np.int64)
         self.inputs = RealtimeInputs(self) if self.p["mode"] == "realtime" else LockstepInputs(self)
         self.diag.level_of = self.inputs.level
         self.start_timer = wall_timer(self, 0.02, self.maybe_start)
         self.watchdog = wall_timer(self, min(0.25, self.p["step_timeout_s"] / 4), self.check)
-        self.rt_timer = None
-        self.rt_ticks, self.rt_t0, self.rt_worst_overrun = 0, time.monotonic(), 0.0
-        self.k = 0
+        self.pace_timer = None
         self.warmed = warm_in_background(self, self.warm)
 
     def warm(self) -> None:
@@ -304,7 +378,8 @@ class PlantNode(ParamNode):
         return answering <= readers
 
     def clash(self) -> str | None:
-        """Another plant in this graph: the message saying so, or None."""
+        """Another plant in this graph, or a loop topic published by more than one node (a
+        leftover controller would fly a mix of two laws): the message saying so, or None."""
         topics = [self.pub_state.topic_name] + ([self.pub_clock.topic_name] if self.pub_clock is not None else [])
         for topic in topics:
             others = self.count_publishers(topic) - 1
@@ -313,7 +388,40 @@ class PlantNode(ParamNode):
                        "give each flight its own ROS_DOMAIN_ID, or a namespace (--ros-args -r __ns:=/veh2)")
                 return (f"another plant publishes {topic} on ROS domain {domain_id()}: two flights in one graph"
                         f" would answer each other's steps; {fix}")
+        for topic, _ in ONE_PUBLISHER:
+            nodes = self.publishing_nodes(topic)
+            if len(nodes) > 1:
+                return (f"{len(nodes)} nodes publish {self.resolve_topic_name(topic.name)}: {', '.join(nodes)}; a flight"
+                        f" takes each input from one node: stop the others, or give them their own namespace or"
+                        f" ROS_DOMAIN_ID")
         return None
+
+    def publishers_of(self, name: str) -> list[str]:
+        """The fully qualified node names of ``name``'s publishers, one per endpoint, leaving out
+        those whose node discovery has not named yet (rmw says ``_NODE_NAME_UNKNOWN_`` for a
+        moment: the check runs again in a quarter of a second)."""
+        infos = self.get_publishers_info_by_topic(self.resolve_topic_name(name))
+        return sorted(i.node_namespace.rstrip("/") + "/" + i.node_name for i in infos
+                      if not i.node_name.startswith("_NODE_NAME_UNKNOWN"))
+
+    def publishing_nodes(self, topic) -> list[str]:
+        """The nodes publishing ``topic`` (a node that was killed and started again counts once:
+        DDS keeps a dead node's endpoints until its lease ends)."""
+        return sorted(set(self.publishers_of(topic.name)))
+
+    def second_publisher(self, topic: str) -> str | None:
+        """Said when an input came twice for one step: the message naming the topic's publishers
+        when there is more than one (same-named twins included), else None (nothing to name)."""
+        names = self.publishers_of(topic)
+        if len(names) < 2:
+            return None
+        return (f"{len(names)} publishers answer the steps on {self.resolve_topic_name(topic)} ({', '.join(names)}):"
+                f" a flight takes each input from one node: stop the others, or give them their own namespace or"
+                f" ROS_DOMAIN_ID")
+
+    def target_rate_hz(self) -> float:
+        """The steps a wall second a realtime flight should take: the rate times ``realtime.speed``."""
+        return 1e9 / self.h_ns * self.p["realtime.speed"]
 
     def maybe_start(self) -> None:
         if self.running or not self.p["autostart"] or self.finished.done():
@@ -331,12 +439,16 @@ class PlantNode(ParamNode):
         self.start_timer.cancel()
         if self.dirty:
             self.rebuild()
+        self.take_effect(0)
         self.k = 0
         self.x = np.array([self.p["x0"]], dtype=float)
         self.theta = np.full(self.n_steps + 1, np.nan)  # the truth's theta, for the end-of-flight line
+        self.sent_k[:] = -1
+        self.pacer = None
         self.u_last = np.zeros(1)
         self.u_applied = np.zeros(1)
         self.u_src_ns = -1  # stamp of the command held in u_last (-1: none received yet)
+        self.d_src_ns = -1  # ... and of the disturbance in d_last
         self.u_applied_src_ns = -1  # ... and of the one integrated over the last period
         self.d_last = np.zeros((1, 3))
         self.actuator.reset()
@@ -351,15 +463,35 @@ class PlantNode(ParamNode):
             return
         self.get_logger().info(
             f"flight starts: {self.n_steps} steps of {self.h_ns} ns, Iy/Iy0 = {self.model.iy_ratio:.4f},"
-            f" mode {self.p['mode']}")
+            f" mode {self.p['mode']}" + (f" at {self.p['realtime.speed']:g} x real time"
+                                         if self.p["mode"] == "realtime" else ""))
+        if self.p["mode"] == "realtime":  # the loop's thread first, so that its scheduling is said now
+            self.pacer = Pacer(int(round(self.h_ns / self.p["realtime.speed"])), self.realtime_step,
+                               priority=self.p["realtime.priority"], cpu=self.p["realtime.cpu"],
+                               name="plant-realtime")
+            self.get_logger().info(f"realtime loop: {self.target_rate_hz():g} steps a second, {self.pacer.prepare()}")
         self.publish_step(np.zeros(1), np.zeros((1, 3)))
-        if self.p["mode"] == "realtime":
-            self.rt_ticks, self.rt_t0, self.rt_worst_overrun = 0, time.monotonic(), 0.0
-            self.rt_timer = wall_timer(self, self.h_ns * 1e-9, self.realtime_tick)
+        if self.pacer is not None:
+            self.pace_timer = wall_timer(self, 0.001, self.start_pacing)
+            self.start_pacing()
+
+    def start_pacing(self) -> None:
+        """Realtime: the loop's clock starts once state 0 has gone out (its publishers hold a first
+        message until they have matched every reader the graph knows, at most 2 s)."""
+        if self.pace_timer is None or any(pub.held for pub in (self.pub_state, self.pub_out, self.pub_true)):
+            return
+        self.pace_timer.cancel()
+        self.pace_timer = None
+        self.sent_ns[0] = time.monotonic_ns()  # the loop's time 0
+        self.pacer.go()
 
     # -- inputs ------------------------------------------------------------------------------
     def on_command(self, raw: bytes) -> None:
         ns, position = T.decode_joint_state(raw)
+        with self.lock:
+            self._command(ns, position)
+
+    def _command(self, ns: int, position) -> None:
         if not self.running or not self.inputs.accept(T.ELEVATOR_CMD.name, ns):
             return
         self.inputs.rejoined(T.ELEVATOR_CMD.name)
@@ -373,6 +505,10 @@ class PlantNode(ParamNode):
 
     def on_disturbance(self, raw: bytes) -> None:
         ns, v = T.decode_vector3_stamped(raw)
+        with self.lock:
+            self._disturbance(ns, v)
+
+    def _disturbance(self, ns: int, v) -> None:
         if not self.running or not self.inputs.accept(T.DISTURBANCE.name, ns):
             return
         self.inputs.rejoined(T.DISTURBANCE.name)
@@ -409,13 +545,20 @@ class PlantNode(ParamNode):
     def integrate(self, u: np.ndarray, d: np.ndarray) -> None:
         if self.dirty:
             self.rebuild()
+            self.take_effect(self.k * self.h_ns)
         u = self.limit(u)
         self.u_applied = u
         self.u_applied_src_ns = self.u_src_ns
         x = self.stepper.step(self.x, u, d)
+        t = (self.k + 1) * self.h_ns * 1e-9
         if not np.all(np.isfinite(x)):
-            self.finish("diverged", f"state became non-finite at t = {(self.k + 1) * self.h_ns * 1e-9:.6f} s;"
-                        f" last good state {self.x[0].tolist()}")
+            self.finish("diverged", f"state became non-finite at t = {t:.6f} s; last good state {self.x[0].tolist()}")
+            return
+        if self.reference is not None and not abs(x[0, 2] - self.reference[2]) <= metrics.DIVERGED_RAD:
+            self.x = x
+            self.finish("diverged", f"theta departed at t = {t:.3f} s: {x[0, 2]:.3g} rad against a command of"
+                        f" {self.reference[2]:.3g} rad, an error past the {metrics.DIVERGED_RAD:g} rad every table"
+                        " calls diverged")
             return
         self.x = x
         self.k += 1
@@ -425,6 +568,8 @@ class PlantNode(ParamNode):
         """``x_k`` and the outputs measured at ``t_k`` (with the inputs held over the last period)."""
         ns = self.k * self.h_ns
         self.progress_wall = time.monotonic()
+        slot = self.k % SENT_RING
+        self.sent_k[slot], self.sent_ns[slot] = self.k, time.monotonic_ns()
         self.theta[self.k] = self.x[0, 2]
         if self.pub_clock is not None and self.pub_clock.get_subscription_count():
             M.set_stamp(self._msg_clock.clock, ns)
@@ -437,21 +582,18 @@ class PlantNode(ParamNode):
             self.pub_true.send(ns, self.x[0].tolist())
         self.pub_state.send(ns, measured[0].tolist())
 
-    def realtime_tick(self) -> None:
-        if not self.running:
-            return
-        now = time.monotonic()
-        self.rt_worst_overrun = max(self.rt_worst_overrun, now - (self.rt_t0 + (self.rt_ticks + 1) * self.h_ns * 1e-9))
-        if self.k >= self.n_steps:
-            self.finish("completed")
-            return
-        self.integrate(self.u_last, self.d_last)
-        self.rt_ticks += 1
-        wall = now - self.rt_t0
-        if wall > 0:
-            self.diag.set("achieved_rate_hz", f"{self.rt_ticks / wall:.1f}")
-            self.diag.set("target_rate_hz", f"{1e9 / self.h_ns:.1f}")
-            self.diag.set("worst_overrun_s", f"{self.rt_worst_overrun:.6f}")
+    def realtime_step(self, tick: int) -> bool:
+        """Tick ``tick`` of the realtime loop (its thread): fly the step from ``t_k`` with the inputs
+        held, or, one period after the last step, end the flight. False: the loop ends."""
+        with self.lock:
+            if not self.running:
+                return False
+            if self.k < self.n_steps:
+                self.inputs.step(self.k)
+                self.integrate(self.u_last, self.d_last)
+                return self.running
+        self.finish("completed")
+        return False
 
     def check(self) -> None:
         """Watchdog: a clash with another plant, late or silent inputs."""
@@ -462,8 +604,20 @@ class PlantNode(ParamNode):
             self.finish("conflict", clash)
             return
         self.inputs.watchdog()
+        rate = self.pacer.achieved_rate_hz() if self.pacer is not None else None
+        if rate is not None:
+            self.diag.set("achieved_rate_hz", f"{rate:.1f}")
+            self.diag.set("target_rate_hz", f"{self.target_rate_hz():.1f}")
+            self.diag.set("late_steps", self.inputs.late_steps)
+            self.diag.set("overruns", self.pacer.overruns)
 
     # -- the end -----------------------------------------------------------------------------
+    def stopped(self) -> None:
+        """Asked to stop (SIGINT, SIGTERM; a launch shutting down) mid-flight: the end report says
+        so, so that a bag being recorded ends with it."""
+        # briefly: the readers are being stopped too, and launch allows 5 s before SIGTERM
+        self.finish("interrupted", f"stopped by a signal at t = {self.k * self.h_ns * 1e-9:.3f} s", ack_s=0.3)
+
     def score_line(self) -> str:
         """theta's ts, ess and ov of the flight, as ``hfv-score`` gives them from a bag."""
         if self.reference is None:
@@ -471,21 +625,28 @@ class PlantNode(ParamNode):
         n = self.k + 1
         t = np.arange(n) * self.h_ns * 1e-9
         m = metrics.channel_metrics(t, self.theta[:n], float(self.reference[2]))
-        ts = "diverged" if metrics.diverged(m.ess) else "not settled" if not m.settled else f"{m.ts_s:.2f} s"
+        ts = "diverged" if metrics.diverged(m) else "not settled" if not m.settled else f"{m.ts_s:.2f} s"
         ess = "-" if m.ess is None else f"{m.ess:.2e} rad"
         ov = "-" if m.ov_pct is None else f"{m.ov_pct:.2f} %"
         return f"theta ts {ts}, ess {ess}, ov {ov}"
 
-    def finish(self, status: str, reason: str = "") -> None:
-        if not self.running:
-            return
-        self.running = False
-        self.exit_code = 0 if status == "completed" else 1
-        if self.rt_timer is not None:
-            self.rt_timer.cancel()
+    def finish(self, status: str, reason: str = "", *, ack_s: float = 3.0) -> None:
+        """End the flight (once): the report on ``hfv/done``, the exit code. A realtime flight
+        that reached its end without meeting its thresholds ends ``realtime_missed``. ``ack_s``:
+        how long each last message may wait for its readers' acknowledgement."""
+        with self.lock:
+            if not self.running:
+                return
+            self.running = False
+        if self.pacer is not None:
+            self.pacer.stop()
         report = {"status": status, "steps": self.k, "t_s": self.k * self.h_ns * 1e-9,
                   "planned_steps": self.n_steps, "reason": reason, "elevator_saturated_steps": self.saturated,
                   **self.inputs.report()}
+        if status == "completed" and "realtime" in report and not report["realtime"]["met"]:
+            status = report["status"] = "realtime_missed"
+            reason = report["reason"] = "not a realtime flight: " + "; ".join(report["realtime"]["missed"])
+        self.exit_code = 0 if status in ("completed", "interrupted") else 1  # a stop asked for is no failure
         if status == "conflict":
             self.get_logger().error(reason)
         elif status == "completed":
@@ -493,6 +654,10 @@ class PlantNode(ParamNode):
         else:
             self.get_logger().error(f"flight {status} at t = {report['t_s']:.3f} s: {reason}")
         self.diag.set("status", status)
+        if "realtime" in report:
+            rt = report["realtime"]
+            self.diag.set("achieved_rate_hz", f"{rt['achieved_rate_hz'] or 0:.1f}")
+            self.diag.set("target_rate_hz", f"{rt['target_rate_hz']:.1f}")
         if status != "completed":
             self.diag.count(status, reason, level=ERROR)
         self.diag.publish()
@@ -501,7 +666,7 @@ class PlantNode(ParamNode):
         # (a recorder or collector behind a reader that died without unmatching can lag).
         try:
             for pub in (self.pub_state, self.pub_out, self.pub_done):
-                pub.wait_for_all_acked(Duration(seconds=3.0))
+                pub.wait_for_all_acked(Duration(seconds=ack_s))
         except (Exception, KeyboardInterrupt):  # noqa: BLE001 - stopped (SIGINT) while waiting
             if self.context.ok():
                 raise

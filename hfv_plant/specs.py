@@ -61,8 +61,26 @@ ACTUATOR_SPECS = (
     ParamSpec("elevator_damping", "double", 0.7, "", "damping ratio of the servo", 0.0, 10.0, low_open=True),
 )
 
+#: The plant's realtime loop (hfv_plant.ros.pacing): its pace, its scheduling, and what a flight
+#: must meet to be a realtime flight (else it ends ``realtime_missed``, exit 1, and is not scored).
+REALTIME_SPECS = (
+    ParamSpec("realtime.speed", "double", 1.0, "", "realtime: the real-time factor, simulated seconds per wall second"
+              " (as PX4's speed factor and ArduPilot's SIM_SPEEDUP): 0.1 steps every period / 0.1 of wall time, for a"
+              " machine that cannot keep the rate", 0.01, 10.0, read_only=True),
+    ParamSpec("realtime.min_rate_pct", "double", 99.0, "%", "realtime: a flight whose achieved rate is below this share"
+              " of control_rate_hz x realtime.speed is not a realtime flight", 0.0, 100.0),
+    ParamSpec("realtime.max_late_pct", "double", 0.1, "%", "realtime: nor one with more than this share of its steps"
+              " flown with a late input (a command or disturbance older than the state it answers)", 0.0, 100.0),
+    ParamSpec("realtime.max_overrun_ms", "double", 5.0, "ms", "realtime: nor one with a tick later than this (wall time)",
+              0.0, 1.0e6),
+    ParamSpec("realtime.priority", "integer", 10, "", "realtime: SCHED_FIFO priority of the plant's stepping thread"
+              " where the process may use it (0: ordinary scheduling)", 0, 99, read_only=True),
+    ParamSpec("realtime.cpu", "integer", -1, "", "realtime: the CPU the stepping thread is pinned to (-1: the last one"
+              " the process may use)", -1, 4095, read_only=True),
+)
+
 #: The plant node only.
-PLANT_NODE_SPECS = (
+PLANT_NODE_SPECS = REALTIME_SPECS + (
     ParamSpec("scenario", "string", "paper_harsh", "",
               "name of the scenario flown (config/<scenario>.yaml sets it): the label of the flight's bags and scores",
               read_only=True),

@@ -35,6 +35,8 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
+import numpy as np
+
 from hfv_plant.model import OUTPUT_LABELS
 
 
@@ -134,11 +136,15 @@ DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DIAGN
 PARAMETER_EVENTS = Topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent", PARAMETER_EVENTS_QOS,
                          "rclpy's parameter changes: live retunes")
 
+APPLIED = Topic("hfv/applied", "rcl_interfaces/msg/ParameterEvent", Qos(100),
+                "the parameters a node has applied, as the values they took, stamped with the step from which"
+                " they act (a set takes effect at the node's next step; /parameter_events says when it was made)")
 #: The topics of one step of the loop, each published once a step.
 LOOP = (STATE, OUTPUTS_TOPIC, DISTURBANCE, ESTIMATE, ELEVATOR_CMD, ADAPTATION_TOPIC)
 #: What a bag of a flight holds: the loop, the truth (with the sensor models on), the command
-#: override and the command in force, the end-of-flight report, the live retunes.
-RECORDED = LOOP + (STATE_TRUE, REFERENCE, COMMAND, DONE, PARAMETER_EVENTS)
+#: override and the command in force, the end-of-flight report, the live retunes (as they were
+#: made, and as the nodes applied them).
+RECORDED = LOOP + (STATE_TRUE, REFERENCE, COMMAND, DONE, PARAMETER_EVENTS, APPLIED)
 #: Every topic of the contract by name.
 BY_NAME = {t.name: t for t in RECORDED + (READY, CLOCK, DIAGNOSTICS)}
 
@@ -233,6 +239,51 @@ def decode_joint_state(b: bytes) -> tuple[int, tuple[float, ...]]:
     if type(b) is bytes and len(known) < 8:  # padding is not specified: bound what odd writers add
         _JOINT_LAYOUTS.setdefault(start, []).append((bytes(b[4 + start:4 + counted]), 4 + r, f"<{npos}d"))
     return ns, struct.unpack_from(f"<{npos}d", b, 4 + r)
+
+
+def _values_at(b: bytes, type_name: str) -> tuple[int, int] | None:
+    """``(offset of the doubles, how many)`` of one message of a loop type in little-endian CDR,
+    or None (another byte order: left to the typestore)."""
+    if b[:2] != _CDR_LE:
+        return None
+    ns, r = _cdr_header(b)
+    if type_name == VECTOR3_STAMPED:
+        return 4 + _align(r, 8), 3
+    r = _align(r, 4)
+    (names,) = struct.unpack_from("<I", b, 4 + r)
+    r += 4
+    for _ in range(names):
+        r = _align(r, 4)
+        (slen,) = struct.unpack_from("<I", b, 4 + r)
+        r += 4 + slen
+    r = _align(r, 4)
+    (npos,) = struct.unpack_from("<I", b, 4 + r)
+    r += 4
+    return 4 + (_align(r, 8) if npos else r), npos
+
+
+def decode_many(messages: list, type_name: str) -> tuple[np.ndarray, list[tuple[float, ...]] | np.ndarray]:
+    """Many messages of one loop topic at once: ``(stamps ns (m,), values)``, in order. Messages of
+    one publisher's fixed layout (the same length and the same bytes but for the stamp: what this
+    package's writers send) are read with one numpy call; the values are then an (m, count) array.
+    Any other mix is read one message at a time (a list of tuples), as :func:`decode_vector3_stamped`
+    and :func:`decode_joint_state` read them."""
+    one = decode_vector3_stamped if type_name == VECTOR3_STAMPED else decode_joint_state
+    if not messages:
+        return np.empty(0, dtype=np.int64), np.empty((0, 0))
+    first = bytes(messages[0])
+    at = _values_at(first, type_name) if decode.using is None else None
+    size = len(first)
+    if at is not None and all(len(m) == size for m in messages):
+        raw = np.frombuffer(b"".join(messages), dtype=np.uint8).reshape(len(messages), size)
+        off, count = at
+        if (raw[:, 12:off] == raw[0, 12:off]).all() and off + 8 * count <= size:
+            sec = raw[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
+            nsec = raw[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+            values = raw[:, off:off + 8 * count].copy().view("<f8")
+            return sec * 1_000_000_000 + nsec, values
+    decoded = [one(m) for m in messages]
+    return np.array([d[0] for d in decoded], dtype=np.int64), [d[1] for d in decoded]
 
 
 # --- encoding -----------------------------------------------------------------------------------

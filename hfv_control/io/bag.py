@@ -162,7 +162,8 @@ class Flight:
         status = None if self.done is None else self.done.get("status")
         gaps = [{"from_s": k * self.h_ns * 1e-9, "steps": n} for k, n in self.gaps()]
         complete = status == "completed" and planned is not None and last >= planned and not gaps
-        return {"complete": complete, "status": status, "ends_at_s": last * self.h_ns * 1e-9,
+        return {"complete": complete, "status": status, "reason": (self.done or {}).get("reason", ""),
+                "ends_at_s": last * self.h_ns * 1e-9,
                 "planned_duration_s": None if planned is None else planned * self.h_ns * 1e-9, "gaps": gaps}
 
     def reference(self) -> np.ndarray:
@@ -275,10 +276,10 @@ def read_bag(path: str | Path) -> Flight:
                   dhat=steps(T.ESTIMATE, 3, vec), adaptation=steps(T.ADAPTATION_TOPIC, len(T.ADAPTATION), pos),
                   y=steps(T.OUTPUTS_TOPIC, len(T.OUTPUTS), pos), counts={k: len(v) for k, v in rows.items()},
                   planned_steps=planned, done=done, commands=commands,
-                  retunes=_retunes(info, rows[T.PARAMETER_EVENTS.name], namespace))
+                  retunes=_retunes(info, rows[T.PARAMETER_EVENTS.name], rows[T.APPLIED.name], namespace))
 
 
-def _value(v) -> Any:
+def parameter_value(v) -> Any:
     """A rcl_interfaces/ParameterValue as a plain value."""
     kind = v.type
     fields = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value", 5: "byte_array_value",
@@ -289,26 +290,48 @@ def _value(v) -> Any:
     return out.tolist() if hasattr(out, "tolist") else (list(out) if isinstance(out, (list, tuple)) else out)
 
 
-def _retunes(info: Mapping[str, Any], events: Iterable, namespace: str) -> list[dict]:
-    """The live changes of the flight's nodes' parameters, with the value each replaced.
+def _retunes(info: Mapping[str, Any], events: Iterable, applied: Iterable, namespace: str) -> list[dict]:
+    """The live changes of the flight's nodes' parameters, with the value each replaced: ``t_s``
+    the time of the step from which the node applied it (its ``hfv/applied``), ``set_s`` when
+    the recorder heard it made (``/parameter_events``, stamped with the flight time it had then),
+    and ``applied`` whether the node said so (a bag recorded before hfv/applied: ``t_s`` is
+    ``set_s``).
 
     Declarations (``new_parameters``: a node starting up) and events that repeat the value a
     node already had (the recorder joined before the node had announced it) are not changes."""
     current = {node: dict(params) for node, params in info.get("nodes", {}).items()}
+    flown: dict[tuple[str, str], list[tuple[int, Any]]] = {}
+    for stamp, ev in applied:
+        for prm in ev.changed_parameters:
+            flown.setdefault((ev.node, prm.name), []).append((T.stamp_ns(ev.stamp), parameter_value(prm.value)))
     out = []
     for stamp, ev in events:
         node = ev.node
         if node not in current:
             continue
         for prm in ev.new_parameters:
-            current[node].setdefault(prm.name, _value(prm.value))
+            current[node].setdefault(prm.name, parameter_value(prm.value))
         for prm in ev.changed_parameters:
-            new = _value(prm.value)
+            new = parameter_value(prm.value)
             old = current[node].get(prm.name)
             current[node][prm.name] = new
-            if old != new:
-                out.append({"t_s": stamp * 1e-9, "node": node, "parameter": prm.name, "old": old, "new": new})
+            if old == new:
+                continue
+            said = flown.get((node, prm.name), [])
+            at = next((i for i, (_, v) in enumerate(said) if v == new), None)
+            t_ns = said.pop(at)[0] if at is not None else stamp
+            out.append({"t_s": t_ns * 1e-9, "set_s": stamp * 1e-9, "applied": at is not None, "node": node,
+                        "parameter": prm.name, "old": old, "new": new})
     return out
+
+
+def flown_laws(retunes: Iterable[Mapping[str, Any]], law: str | None) -> str | None:
+    """What flew when the law was switched mid-flight: ``hybrid -> nominal at 1.011 s`` (None when
+    it was not)."""
+    switches = [r for r in retunes if r["parameter"] == "law" and r["node"].endswith("/controller")]
+    if not switches or law is None:
+        return None
+    return law + "".join(f" -> {r['new']} at {r['t_s']:.3f} s" for r in switches)
 
 
 def score_bag(path: str | Path, *, metrics_params: Mapping[str, Any] | None = None) -> dict:
@@ -327,16 +350,15 @@ def score_bag(path: str | Path, *, metrics_params: Mapping[str, Any] | None = No
     scored = metrics.score(f.t, f.x, r, band_pct=mp["metrics.band_pct"], window_s=mp["metrics.ess_window_s"],
                            scored=mp["metrics.channels"])
     if not whole["complete"]:
-        for ch in scored["channels"].values():
-            ch.update(settled=None, ts_s=None, ess=None, ov_pct=None)
-        scored["summary"] = {k: (None if k != "channels" else v) for k, v in scored["summary"].items()}
-        scored["summary"]["all_settled"] = False
+        metrics.withhold(scored)
     info = f.info
-    return {"bag": str(path), "scenario": info.get("scenario"), "law": info.get("law"), "seed": info.get("seed"),
+    return {"bag": str(path), "scenario": info.get("scenario"),
+            "law": flown_laws(f.retunes, info.get("law")) or info.get("law"), "seed": info.get("seed"),
             "duration_s": p.get("duration_s"), "rate_hz": p.get("control_rate_hz"),
             "changed_from_scenario": changed_from_scenario(p), "ess_window_s": mp["metrics.ess_window_s"], **whole,
             "scored_on": T.STATE_TRUE.name if f.counts[T.STATE_TRUE.name] else T.STATE.name, "command_rad": [float(v) for v in r], "retunes": f.retunes,
-            "missing_nodes": info.get("missing_nodes", []), "disagreements": info.get("disagreements", {}), **scored}
+            "missing_nodes": info.get("missing_nodes", []), "disagreements": info.get("disagreements", {}),
+            **({"realtime": f.done["realtime"]} if f.done and "realtime" in f.done else {}), **scored}
 
 
 def bags_in(path: str | Path) -> list[Path]:
@@ -355,8 +377,10 @@ def describe_incomplete(res: Mapping[str, Any]) -> str:
     planned = res.get("planned_duration_s")
     if res.get("status") is None:
         parts.append("no end-of-flight report")
+    elif res["status"] == "realtime_missed":  # flown to its end, but slower or later than asked
+        return f"realtime_missed: {res.get('reason') or 'not a realtime flight'}"
     elif res["status"] != "completed":
-        parts.append(f"the plant ended it: {res['status']}")
+        parts.append(f"the plant ended it: {res['status']}" + (f" ({res['reason']})" if res.get("reason") else ""))
     if planned is not None and res["ends_at_s"] < planned - 1e-12:
         parts.append(f"ends at t = {res['ends_at_s']:.2f} s of {planned:g} s")
     for g in res.get("gaps", []):

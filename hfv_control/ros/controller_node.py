@@ -363,6 +363,7 @@ class ControllerNode(ParamNode):
         self.inputs.discard(ns)
         del self.states[ns]
         self.swap_pending(x)
+        self.take_effect(ns)
         if ns == self.start_ns or self.awaiting_plant:
             self.ctrl.reset(x)
             self.u_model = np.zeros(1)

@@ -73,6 +73,7 @@ class LockstepSteps:
                     return
                 if ns != node.start_ns:
                     node.swap_pending()
+                    node.take_effect(ns)
                 node.estimate(ns, x)
                 self.awaiting_command = True
             else:
@@ -165,6 +166,7 @@ class RealtimeSteps:
         self.last_ns = ns
         if ns != node.start_ns:
             node.swap_pending()
+            node.take_effect(ns)
             report = self.reports.pop(ns, None) if self.reporting else None
             flown = node.fly(u_cmd)
             if report is not None:

@@ -22,7 +22,7 @@ from hfv_control.io.bag import BagError, read_bag
 
 #: Replaying fast must not overwrite unacknowledged samples.
 REPLAY_QOS = T.Qos(10000)
-REPLAYED = tuple(t for t in T.RECORDED if t not in (T.DONE, T.PARAMETER_EVENTS))
+REPLAYED = tuple(t for t in T.RECORDED if t not in (T.DONE, T.PARAMETER_EVENTS, T.APPLIED))
 
 
 def load_messages(path: str, topics: Sequence[str] | None = None) -> list[tuple[int, T.Topic, bytes]]:

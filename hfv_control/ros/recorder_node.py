@@ -11,8 +11,9 @@ happen. When the plant reports the flight done, the bag is closed and the record
 (a plant started again) and describes that flight while it starts, so a retune in its first
 milliseconds may be missed and a bag that missed the first steps is scored as incomplete.
 
-Log time is the message's simulation stamp; for the latched and event topics it is the
-flight time the recorder had reached when they arrived.
+Log time is the message's simulation stamp (for ``hfv/applied``, the step from which a retune
+acts); for the latched and other event topics (``/parameter_events``) it is the flight time the
+recorder had reached when they arrived.
 """
 from __future__ import annotations
 
@@ -86,6 +87,9 @@ class Recorder(ParamNode):
     NODE_NAME = "recorder"
     SPECS = SPECS
     KNOWN = NODE_PARAMETERS
+    #: Asked to stop, how long the recorder still takes what has arrived (the end-of-flight report
+    #: that came as the launch was stopping it) before closing the bag (hfv_plant.ros.spin.drain).
+    DRAIN_S = 1.0
 
     def __init__(self, *, bag_dir: str | None = None, storage: str | None = None, **kwargs):
         super().__init__(self.NODE_NAME, SPECS, **kwargs)
@@ -103,6 +107,8 @@ class Recorder(ParamNode):
         self.subs[T.PARAMETER_EVENTS.name] = M.subscription(self, T.PARAMETER_EVENTS,
                                                             self._event_callback(T.PARAMETER_EVENTS),
                                                             T.PARAMETER_EVENTS_QOS, raw=True)
+        self.subs[T.APPLIED.name] = M.subscription(self, T.APPLIED, self._event_callback(T.APPLIED), T.RECORD_SUB,
+                                                   raw=True)
         self.param_clients = {name: AsyncParameterClient(self, name) for name in self.p["recorder.nodes"]}
         self.new_bag()
         self.ready = ReadyAnnouncer(self, self.ready_to_record)
@@ -151,7 +157,8 @@ class Recorder(ParamNode):
         def record(data):
             if self.writer is None:
                 return
-            self.writer.write(topic, T.header_stamp_ns(data) if topic is T.COMMAND else self.flight_ns, data)
+            own_stamp = topic is T.COMMAND or topic is T.APPLIED  # the step it is for; the others, when heard
+            self.writer.write(topic, T.header_stamp_ns(data) if own_stamp else self.flight_ns, data)
             if topic is T.DONE:
                 self.flight_done(data)
         return record

@@ -41,6 +41,12 @@ MEASURED = slice(0, OUT.index("elevator_applied"))  # the model's outputs, witho
 TOPICS = T.LOOP + (T.STATE_TRUE,)
 
 
+#: The plant's end statuses of a flight flown to its end: ``realtime_missed`` is one whose realtime
+#: figures missed their thresholds, returned (labelled) rather than raised, so that the tools can
+#: say what it achieved.
+FLOWN = ("completed", "realtime_missed")
+
+
 class RunError(RuntimeError):
     """A ROS run that did not complete."""
 
@@ -84,6 +90,8 @@ class Collector(Node):
         self._tick_timer = None
         subs = [M.subscription(self, t, self.raw[t.name].append, T.RECORD_SUB, raw=True) for t in TOPICS]
         M.subscription(self, T.DONE, self.on_done, T.LATCHED_SUB)
+        self.applied: list[bytes] = []  # hfv/applied: the retunes as the nodes applied them
+        M.subscription(self, T.APPLIED, self.applied.append, T.RECORD_SUB, raw=True)
         self.ready = ReadyAnnouncer(self, lambda: all(s.get_publisher_count() >= 1 for s in subs))
 
     @property
@@ -97,30 +105,27 @@ class Collector(Node):
 
         Steps never received stay NaN. Safe to call repeatedly during the run.
         """
-        vec = {T.STATE.name: self.x, T.STATE_TRUE.name: self.x_true, T.DISTURBANCE.name: self.d,
-               T.ESTIMATE.name: self.dhat}
-        labelled = {T.ADAPTATION_TOPIC.name: self.adapt, T.OUTPUTS_TOPIC.name: self.y}
+        into = {T.STATE.name: self.x, T.STATE_TRUE.name: self.x_true, T.DISTURBANCE.name: self.d,
+                T.ESTIMATE.name: self.dhat, T.ADAPTATION_TOPIC.name: self.adapt, T.OUTPUTS_TOPIC.name: self.y,
+                T.ELEVATOR_CMD.name: self.u[:, None]}
         for topic in TOPICS:
             buf = self.raw[topic.name]  # the subscription appends to this very list: empty it in place
             pending = buf.copy()
             buf.clear()
             self.decoded[topic.name] += len(pending)
-            for b in pending:
-                if topic.type_name == T.VECTOR3_STAMPED:
-                    ns, v = T.decode_vector3_stamped(b)
-                else:
-                    ns, v = T.decode_joint_state(b)
-                k = ns // self.h_ns
-                if not 0 <= k < self.n:
-                    continue
-                if topic is T.ELEVATOR_CMD:
-                    if len(v) == 1:
-                        self.u[k] = v[0]
-                elif topic.name in labelled:
-                    if len(v) == labelled[topic.name].shape[1]:
-                        labelled[topic.name][k] = v
-                else:
-                    vec[topic.name][k] = v
+            ns, values = T.decode_many(pending, topic.type_name)
+            rows = into[topic.name]
+            k = ns // self.h_ns
+            if isinstance(values, np.ndarray):  # one layout: a step's last message wins, as one by one
+                keep = (k >= 0) & (k < self.n)
+                kk, vv = k[keep], values[keep]
+                if values.shape[1] == rows.shape[1] and len(kk):
+                    last = len(kk) - 1 - np.unique(kk[::-1], return_index=True)[1]
+                    rows[kk[last]] = vv[last]
+                continue
+            for kk, v in zip(k, values):
+                if 0 <= kk < self.n and len(v) == rows.shape[1]:
+                    rows[kk] = v
 
     def on_done(self, m):
         self.done = json.loads(m.data)
@@ -181,6 +186,7 @@ def _result(p: Mapping[str, Any], c: Collector) -> Run:
               c.y[:, MEASURED], r, u_applied=u_applied, x_meas=c.x)
     run.loop_wall_s = getattr(c, "loop_wall_s", float("nan"))  # stepping only, without start-up
     run.report = c.done
+    run.retunes = applied_changes(c.applied)
     #: Steps without a command (realtime only: the controller was down; the plant held the last one).
     run.missing_commands = int(np.isnan(c.u).sum())
     if run.missing_commands:
@@ -189,12 +195,31 @@ def _result(p: Mapping[str, Any], c: Collector) -> Run:
     return run
 
 
+def applied_changes(raw: Sequence[bytes]) -> list[dict]:
+    """The retunes the nodes announced on ``hfv/applied``: ``[{t_s, node, parameter, new}]`` in the
+    order they came (``t_s``: the step from which each acts)."""
+    from hfv_control.io.bag import parameter_value, typestore
+    out = []
+    for b in raw:
+        ev = typestore().deserialize_cdr(bytes(b), T.APPLIED.type_name)
+        for prm in ev.changed_parameters:
+            out.append({"t_s": T.stamp_ns(ev.stamp) * 1e-9, "node": ev.node, "parameter": prm.name,
+                        "new": parameter_value(prm.value)})
+    return out
+
+
 def realtime_summary(report: Mapping[str, Any]) -> str:
     """One line from the plant's end report of a realtime flight."""
-    late = ", ".join(f"{n} late {topic}" for topic, n in report.get("late_inputs", {}).items()) or "no late inputs"
-    rate = report.get("achieved_rate_hz")
-    return (f"realtime: {rate:.1f} Hz achieved of {report['target_rate_hz']:.0f} Hz, worst step overrun"
-            f" {report['worst_overrun_s'] * 1e3:.2f} ms, {late}") if rate is not None else "realtime: no step taken"
+    rt = report.get("realtime")
+    if not rt or rt.get("achieved_rate_hz") is None:
+        return "realtime: no step taken"
+    late = ", ".join(f"{n} late {topic}" for topic, n in rt["late_inputs"].items() if n) or "no late input"
+    lat = rt["tick_lateness_us"]
+    speed = f" ({rt['speed']:g} x real time)" if rt["speed"] != 1.0 else ""
+    return (f"realtime: {rt['achieved_rate_hz']:.1f} Hz achieved of {rt['target_rate_hz']:g} Hz{speed}; tick lateness"
+            f" p50 {lat['p50']:.0f} us, p99 {lat['p99']:.0f} us, max {lat['max'] / 1e3:.2f} ms; {rt['overruns']}"
+            f" overruns; {rt['late_steps']} steps ({rt['late_steps_pct']:.2f} %) with a late input ({late});"
+            f" {rt['scheduling']}")
 
 
 def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float, progress: bool,
@@ -229,7 +254,7 @@ def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float
             if signals.stop_requested() or not collector.context.ok():
                 raise RunInterrupted(f"interrupted at step {collector.counts['state']} of {collector.n}")
             bar.update(min(round(collector.counts["state"] * collector.h_ns * 1e-9, 3), bar.total) - bar.n)
-            if collector.done is not None and collector.done["status"] != "completed":
+            if collector.done is not None and collector.done["status"] not in FLOWN:
                 if collector.done["status"] == "conflict":  # stay in the graph: the other plant must see us
                     from hfv_plant.plant_node import CONFLICT_LINGER_S
                     linger = time.monotonic() + CONFLICT_LINGER_S
@@ -308,7 +333,7 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
         for n in nodes:
             ex.add_node(n)
         try:
-            _wait(ex, collector, p, timeout_s, progress, slice_s=0.1)
+            _wait(ex, collector, p, timeout_s, progress, slice_s=float(__import__("os").environ.get("HFV_SLICE", "0.1")))
             _drain_recorder(ex, nodes)
         finally:
             ex.shutdown()
@@ -381,7 +406,7 @@ def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress
                     if name in expendable:
                         continue
                     rc = procs.procs[name].returncode
-                    if name == "plant" and rc == 0:
+                    if name == "plant" and (rc == 0 or (collector.done or {}).get("status") in FLOWN):
                         # The flight is over and the plant saw its 'done' acknowledged; what it
                         # published may still be queued here, behind a slower collector.
                         plant_exit.append(plant_exit[0] if plant_exit else time.monotonic())

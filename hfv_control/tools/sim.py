@@ -48,9 +48,22 @@ def parameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
 def result_dict(run) -> dict:
     p = run.params
     scored = run.score()
-    return {"scenario": p["scenario"], "law": p["law"], "seed": p["seed"], "iy_ratio": run.iy_ratio,
+    report = getattr(run, "report", None) or {}
+    from hfv_control.io.bag import flown_laws
+    law = flown_laws(getattr(run, "retunes", None) or (), p["law"]) or p["law"]  # a law switched mid-flight too
+    return {"scenario": p["scenario"], "law": law, "seed": p["seed"], "iy_ratio": run.iy_ratio,
             "duration_s": p["duration_s"], "rate_hz": p["control_rate_hz"],
-            "changed_from_scenario": changed_from_scenario(p), "ess_window_s": p["metrics.ess_window_s"], **scored}
+            "changed_from_scenario": changed_from_scenario(p), "ess_window_s": p["metrics.ess_window_s"],
+            "status": report.get("status", "completed"), "retunes": list(getattr(run, "retunes", None) or ()),
+            **({"realtime": report["realtime"]} if "realtime" in report else {}), **scored}
+
+
+def withhold(res: dict, status: str, reason: str) -> None:
+    """A result that cannot be trusted keeps its label and loses its numbers (as hfv-score does
+    for an incomplete bag): no settling time, verdict or error."""
+    from hfv_plant.metrics import withhold as withhold_numbers
+    res.update(status=status, reason=reason, complete=False)
+    withhold_numbers(res)
 
 
 def write_csv(path: str, run) -> None:
@@ -101,7 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return 1
             finally:
                 signals.restore(saved)
-            if run.report and "achieved_rate_hz" in run.report:
+            if run.report and "realtime" in run.report:
                 print(f"hfv-sim: {runner.realtime_summary(run.report)}", file=sys.stderr)
         else:
             from hfv_control.sim.offline import simulate
@@ -115,6 +128,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("hfv-sim: interrupted", file=sys.stderr)
         return 130
     res = result_dict(run)
+    status = (getattr(run, "report", None) or {}).get("status", "completed")
+    if status != "completed":  # flown to its end, but not a result (a realtime flight that missed its rate)
+        withhold(res, status, run.report.get("reason", ""))
     try:
         if args.csv:
             write_csv(args.csv, run)
@@ -123,6 +139,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:
         print(f"hfv-sim: error: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
         return 2
+    if status != "completed":
+        print(f"hfv-sim: error: {res['status']}: {res['reason']} (no metrics: they would describe another"
+              f" flight than the one asked for)", file=sys.stderr)
+        return 1
     if args.json != "-":
         print_report(res)
     return 0

@@ -49,8 +49,9 @@ class Diagnostics:
             computed, why = self.level_of()
             level = max(level, computed)
             message = why or message
-        st = DiagnosticStatus(level=bytes([level]), name=f"hfv_control: {self.node.get_name()}",
-                              hardware_id=self.node.get_fully_qualified_name(), message=message or "ok")
+        # named by the node's fully qualified name: two vehicles' controllers are told apart
+        st = DiagnosticStatus(level=bytes([level]), name=self.node.get_fully_qualified_name(),
+                              hardware_id="hfv_control", message=message or "ok")
         st.values = [KeyValue(key=k, value=str(v)) for k, v in {**self.counts, **self.values}.items()]
         return st
 

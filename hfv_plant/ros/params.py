@@ -20,13 +20,16 @@ from __future__ import annotations
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterEvent, ParameterType,
+                                SetParametersResult)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from hfv_plant.ros import arguments
 from hfv_plant.ros.diagnostics import Diagnostics
+from hfv_plant.ros.messages import publisher, set_stamp
+from hfv_plant.topics import APPLIED
 from hfv_plant.schema import ParameterError, ParamSpec, Schema, did_you_mean
 
 _ROS_TYPE = {
@@ -107,6 +110,9 @@ class ParamNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self.diag = Diagnostics(self)
+        #: accepted changes not yet in force (:meth:`take_effect` announces them on hfv/applied)
+        self.unapplied: dict[str, Parameter] = {}
+        self._pub_applied = publisher(self, APPLIED)  # made now: a recorder matches it before any retune
 
     def _check_foreign(self, given: Sequence[Parameter], known: Schema) -> None:
         """Refuse a start value whose name no node of the graph declares (rclpy's own, which
@@ -166,7 +172,20 @@ class ParamNode(Node):
         if not changed:
             return
         old, self.p = self.p, new
+        self.unapplied.update({prm.name: prm for prm in params if prm.name in changed})
         self.on_params_changed(old, changed)
+
+    def take_effect(self, ns: int) -> None:
+        """The accepted changes act from the step stamped ``ns``: say so on ``hfv/applied``, the
+        values with that stamp (what a bag's retunes give as their time). Called by the node at
+        the step it applies them."""
+        if not self.unapplied:
+            return
+        ev = ParameterEvent(node=self.get_fully_qualified_name(),
+                            changed_parameters=[prm.to_parameter_msg() for prm in self.unapplied.values()])
+        set_stamp(ev.stamp, ns)
+        self.unapplied = {}
+        self._pub_applied.publish(ev)
 
 
 def _coerced(spec: ParamSpec, value: Any) -> Any:

@@ -47,7 +47,19 @@ def launch(module: str, attr: str = "main") -> int:
     target = getattr(importlib.import_module(module), attr)
     if stop_requested():
         return 0
-    return target()
+    try:
+        return target()
+    finally:
+        ignore()
+
+
+def ignore() -> None:
+    """SIGINT and SIGTERM ignored from here on: a node executable whose work is done and gets a
+    stop as it exits (``ros2 launch`` stops every node when the flight ends) exits with its own
+    status. Python restores a handler of its own to the default when it finalises, so a signal
+    then would kill the process (status -2); an ignored one stays ignored."""
+    for sig in _SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def _to_stderr(arm, *args, **kwargs) -> None:

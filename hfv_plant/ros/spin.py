@@ -11,6 +11,7 @@ import contextlib
 import os
 import sys
 import threading
+import time
 from typing import Any, Callable, Sequence
 
 import rclpy
@@ -52,12 +53,30 @@ def warm_in_background(node: Node, warm: Callable[[], None]) -> threading.Event:
     def run() -> None:
         try:
             warm()
+            warm_logging()
         except Exception as e:  # noqa: BLE001 - the first real step will raise it again, in the node
             node.get_logger().error(f"loading the compiled kernels failed: {type(e).__name__}: {e}")
         finally:
             done.set()
     threading.Thread(target=run, name=f"{node.get_name()}-warm", daemon=True).start()
     return done
+
+
+def warm_logging() -> None:
+    """Pay now, before the flight, what rclpy's logger pays on a node's first messages: each call
+    looks its caller's source line up (``inspect.getframeinfo``), which reads the source file of
+    every module it walks through and, on the first call, resolves the path of every module
+    loaded: 35 ms here for the first message, in a realtime flight 35 late steps. The source
+    lines of every module loaded go into ``linecache`` once (about 0.15 s, in the background
+    while the node is discovered); a message then costs what rclpy's lookup of the caller costs
+    (about 0.5 ms: the reason the loop's nodes log an event's first occurrence, then count it)."""
+    import inspect
+    import linecache
+    for module in list(sys.modules.values()):
+        path = getattr(module, "__file__", None)
+        if isinstance(path, str) and path.endswith(".py"):
+            linecache.getlines(path)
+    inspect.getframeinfo(inspect.currentframe())
 
 
 class ReadyAnnouncer:
@@ -122,7 +141,7 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
         print(f"{prog}: error: {e}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    saved = signals.install(keep=True)
+    signals.install(keep=True)
     node = ex = None
     try:
         try:
@@ -135,19 +154,35 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
             return 0
         ex = make_executor()
         ex.add_node(node)
-        spin_until(ex, lambda: bool(getattr(node, "finished", None) and node.finished.done()))
+        finished = lambda: bool(getattr(node, "finished", None) and node.finished.done())  # noqa: E731
+        spin_until(ex, finished)
+        if signals.stop_requested() and hasattr(node, "stopped"):
+            node.stopped()  # e.g. the plant says so in its end report
+        if signals.stop_requested() and getattr(node, "DRAIN_S", 0.0) > 0.0:
+            drain(ex, finished, node.DRAIN_S)
         return int(getattr(node, "exit_code", 0))
     finally:
-        _teardown(node, ex, teardown_s, saved)
+        _teardown(node, ex, teardown_s)
 
 
-def _teardown(node: Node | None, ex, teardown_s: float, saved: dict) -> None:
+def drain(executor, done: Callable[[], bool], seconds: float, *, context=None) -> None:
+    """Asked to stop, take what has already arrived for up to ``seconds`` (until ``done()``): a
+    recorder stopped as the flight ends (``ros2 launch`` stops every node when the plant exits)
+    still has the end-of-flight report to write, which its reader has acknowledged."""
+    context = context or rclpy.get_default_context()
+    deadline = time.monotonic() + seconds
+    while context.ok() and not done() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+
+
+def _teardown(node: Node | None, ex, teardown_s: float) -> None:
     """Close what the node writes (the recorder's bag), however long that takes; then shut down
     the executor, destroy the node and shut rclpy down, each of which waits on DDS, under
-    :func:`signals.exit_if_stuck`; then give the signal handlers back. Each step runs whatever
-    the ones before it raised; an error is raised at the end, any earlier one as its context."""
+    :func:`signals.exit_if_stuck`. Each step runs whatever the ones before it raised; an error
+    is raised at the end, any earlier one as its context. The stop handlers stay: a process
+    that has finished its flight and gets a SIGINT as it exits (``ros2 launch`` shutting down
+    when the plant is done) ends with its own status, not killed by the signal (-2)."""
     with contextlib.ExitStack() as steps:  # callbacks run last-in first-out: read from the bottom up
-        steps.callback(signals.restore, saved)
         steps.callback(signals.cancel_exit_if_stuck)
         steps.callback(rclpy.try_shutdown)
         if node is not None:

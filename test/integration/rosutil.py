@@ -120,7 +120,7 @@ class DiagnosticsListener(Node):
 
     def on_diag(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
-            node = st.name.split(": ", 1)[-1]
+            node = st.name.rsplit("/", 1)[-1]  # the status is named by the node's fully qualified name
             self.status[node] = st
             self.values[node] = {kv.key: kv.value for kv in st.values}
 

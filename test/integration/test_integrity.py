@@ -286,25 +286,31 @@ def test_a_late_subscriber_sees_current_data(ros_domain):
     assert first_ns >= 1000 * period_ns(p["control_rate_hz"]), first_ns  # nothing from before it subscribed
 
 
-def test_realtime_late_inputs_are_warned_and_reported(ros_domain):
+def test_realtime_late_inputs_are_warned_reported_and_the_flight_is_not_completed(ros_domain):
+    """A disturbance 12 ms late at 5 ms steps: nearly every step flies a late one. /diagnostics
+    says ERROR, and the flight, flown to its end, is not a realtime flight: ``realtime_missed``
+    with the figures and the threshold it missed, never ``completed``."""
     import functools
 
     from rosutil import LateInjector
     p = harsh(1.0, mode="realtime", control_rate_hz=200.0)
     status = {}
 
-    def inspect(nodes):  # the plant's health over its last diagnostics period, as /diagnostics shows it
-        nodes["plant"].inputs._window = (0, {t: 0 for t in nodes["plant"].inputs.late}, 0,
-                                         nodes["plant"].rt_t0)
-        status["st"] = nodes["plant"].diag.status()
+    def inspect(nodes):  # the plant's health over the whole flight, as /diagnostics shows it for a period
+        pl = nodes["plant"]
+        pl.inputs._window = (0, 0, 0, pl.pacer.first_ns * 1e-9 - pl.h_ns * 1e-9)
+        status["st"] = pl.diag.status()
     run = runner.run_in_process(p, timeout_s=60, inspect=inspect,
                                 replace={"disturbance_injector": functools.partial(LateInjector, delay_s=0.012)})
     rep = run.report
-    assert rep["target_rate_hz"] == 200.0 and rep["achieved_rate_hz"] > 0 and rep["worst_overrun_s"] >= 0.0
-    assert rep["late_inputs"]["disturbance"] > 0.5 * 200  # 12 ms at 5 ms steps: nearly every one is late
+    rt = rep["realtime"]
+    assert rep["status"] == "realtime_missed" and not rt["met"], rep
+    assert rt["target_rate_hz"] == 200.0 and rt["achieved_rate_hz"] > 0 and rt["tick_lateness_us"]["max"] >= 0.0
+    assert rt["late_inputs"]["disturbance"] > 0.5 * 200  # 12 ms at 5 ms steps: nearly every one is late
+    assert rt["late_steps"] >= rt["late_inputs"]["disturbance"] and "flown with a late input" in rep["reason"]
     st = status["st"]
     assert st.level[0] == 2, st  # late in more than 10 % of the steps: ERROR
-    assert "late hfv/disturbance" in st.message, st.message
+    assert "flown with a late input" in st.message, st.message
 
 
 def test_sigint_to_the_node_executables_prints_no_fatal_and_no_traceback(tmp_path, ros_domain):

@@ -144,7 +144,8 @@ def test_every_parameter_has_a_descriptor(ros_context):
     specs = [plant_node.SPECS, disturbance_node.SPECS, observer_node.SPECS, controller_node.SPECS]
     # the read-only parameters docs/parameters.md lists (the recorder's three are not on these nodes)
     documented = {"control_rate_hz", "physics_substeps", "mode", "scenario", "publish_clock", "elevator_delay_steps",
-                  "model.elevator_delay_steps", "sensor.delay_steps", "sensor.qdot_delay_steps"}
+                  "model.elevator_delay_steps", "sensor.delay_steps", "sensor.qdot_delay_steps", "realtime.speed",
+                  "realtime.priority", "realtime.cpu"}
     for cls, sp in zip(classes, specs):
         node = cls(context=ros_context, enable_rosout=False, parameter_overrides=runner.node_parameters(sp, p))
         try:

@@ -60,20 +60,23 @@ def test_controller_killed_with_hold_the_plant_flies_on_with_the_last_command(tm
     p = run_parameters("paper_harsh", law="hybrid", sets={"duration_s": 2.0, "step_timeout_s": 2.0,
                                                            "lockstep.on_timeout": "hold"})
     bag = tmp_path / "hold"
-    # the collector waits for every command; with the controller gone it cannot have them all:
-    # the run ends as 'completed' by the plant with the commands missing, which the runner reports.
+    # The vehicle is open-loop unstable (a pole at +5.3 /s): with its elevator frozen theta leaves
+    # the command and the plant ends the flight where it departs (an error past 1 rad), 'diverged';
+    # a flight that outlives the 2 s (a kill late on a loaded machine) ends with its commands
+    # missing, which the runner reports.
     kill = killer("controller", 500)
-    with pytest.raises(runner.RunError, match="messages were lost|timed out"):
+    with pytest.raises(runner.RunError, match="diverged: theta departed|messages were lost|timed out"):
         runner.run_multiprocess(p, timeout_s=60, expendable=("controller",), hook=kill,
                                 bag=str(bag), keep_logs=str(tmp_path / "logs"))
     b = read_bag(bag)
-    assert b.counts["hfv/state"] == 2001  # the plant flew to the end
+    n = b.counts["hfv/state"]
+    assert n == 2001 or (b.done["status"] == "diverged" and "departed" in b.done["reason"]), b.done
     plant_log = (tmp_path / "logs" / "plant.log").read_text()
     assert not np.isnan(b.u).all(), plant_log
     k = int(np.flatnonzero(~np.isnan(b.u))[-1])
     # the commands stop at the kill: not before the step the runner saw then (in-flight ones die with
     # it), and before the end (the runner's view lags the plant's on a loaded machine: up to ~900 steps)
-    assert kill.step is not None and kill.step - 50 < k < 2000 - 1, (kill.step, k)
+    assert kill.step is not None and kill.step - 50 < k < n - 1, (kill.step, k)
     assert "holding the last hfv/elevator_cmd" in plant_log
     # ... and the plant flew one command, the last it had, from the kill to the end (hfv/outputs:
     # the elevator flown; the hybrid law's command changes every step while the controller lives).
@@ -83,7 +86,7 @@ def test_controller_killed_with_hold_the_plant_flies_on_with_the_last_command(tm
     applied = b.y[:, T.OUTPUTS.index("elevator_applied")]
     changes = np.flatnonzero(np.isfinite(applied[1:]) & np.isfinite(applied[:-1]) & (applied[1:] != applied[:-1]))
     last_change = int(changes[-1]) + 1
-    assert kill.step - 50 < last_change < 2000 - 100, (kill.step, last_change)
+    assert kill.step - 50 < last_change < n - 100, (kill.step, last_change)
     assert np.isfinite(applied[last_change:]).sum() > 100 and applied[-1] != 0.0  # a command, not a zeroed elevator
 
 
