@@ -1,95 +1,126 @@
-"""launch/hfv_sim.launch.py: the four nodes on one parameter file.
+"""launch/hfv_sim.launch.py with the real ``ros2 launch`` (Jazzy's launch and launch_ros): a
+flight recorded with the arguments asked for, a failed flight's exit status, Ctrl-C.
 
-ROS 2 ``launch`` / ``launch_ros`` are not on PyPI, so on a pip-only machine the
-launch description cannot be built: that test skips, saying so. The static
-checks below run everywhere.
+Skipped only where the ros2 CLI is absent (a venv without ../shared/ros2-tools; a Jazzy install
+has it). The functions the launch file runs at launch time are also checked on their own.
 """
 from __future__ import annotations
 
-import ast
 import importlib.util
+import os
+import signal
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from workspace import need_ros2
 
 ROOT = Path(__file__).resolve().parents[2]
 LAUNCH_FILE = ROOT / "launch" / "hfv_sim.launch.py"
 NODES = ("plant", "disturbance_injector", "observer", "controller")
+ARGUMENTS = {"scenario", "params_file", "law", "seed", "duration_s", "mode", "namespace", "bag", "publish_clock",
+             "use_sim_time"}
 
 
-def test_launch_file_names_the_four_executables_and_the_default_params_file():
-    tree = ast.parse(LAUNCH_FILE.read_text())  # also: it is valid Python
-    strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
-    assert set(NODES) <= strings
-    assert {"hfv_control", "config", "paper_harsh.yaml", "params_file"} <= strings
-    funcs = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
-    assert "generate_launch_description" in funcs
-    setup = (ROOT / "setup.py").read_text()
-    assert 'glob("launch/*.py")' in setup, "setup.py must install launch/*.py into share/hfv_control/launch"
-
-
-def _calls(tree, func):
-    """The first argument (a string constant) of every call of ``func`` in ``tree``."""
-    return {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
-            and getattr(n.func, "id", getattr(n.func, "attr", None)) == func
-            and n.args and isinstance(n.args[0], ast.Constant)}
-
-
-def test_every_launch_argument_used_is_declared_and_typed_values_stay_typed():
-    """What a Jazzy user types: every ``LaunchConfiguration`` is a declared argument (use_sim_time
-    among them), and the bag's name and use_sim_time go through ``ParameterValue`` with a type:
-    launch_ros reads an untyped substitution as YAML, so ``bag:=20241217`` reached the recorder
-    as an integer, which refused it while the plant waited for it."""
-    tree = ast.parse(LAUNCH_FILE.read_text())
-    used, declared = _calls(tree, "LaunchConfiguration"), _calls(tree, "DeclareLaunchArgument")
-    assert used <= declared, f"used but not declared: {sorted(used - declared)}"
-    assert {"params_file", "namespace", "bag", "publish_clock", "use_sim_time"} <= declared
-    typed = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "ParameterValue"]
-    kinds = {ast.unparse(n.args[0]): ast.unparse(next(k.value for k in n.keywords if k.arg == "value_type"))
-             for n in typed}
-    assert kinds == {"bag": "str", "LaunchConfiguration('use_sim_time')": "bool"}, kinds
-    # a node other than the plant that fails ends the launch, naming it; the plant's exit always does
-    handlers = _handlers(tree)
-    failed, done = Exited(2, "controller-3"), Exited(0, "controller-3")
-    assert handlers["_shutdown_on_error"](failed, None) == [("EmitEvent", ("Shutdown", "controller-3 exited with status 2"))]
-    assert handlers["_shutdown_on_error"](done, None) is None
-    assert handlers["_shutdown_after_plant"](Exited(0, "plant-1"), None) == [
-        ("EmitEvent", ("Shutdown", "the plant finished the flight"))]
-    assert handlers["_shutdown_after_plant"](Exited(1, "plant-1"), None) == [
-        ("EmitEvent", ("Shutdown", "plant-1 exited with status 1"))]
-
-
-class Exited:
-    """What launch hands an ``OnProcessExit`` callable: a ProcessExited event's two fields used."""
-
-    def __init__(self, returncode, process_name):
-        self.returncode, self.process_name = returncode, process_name
-
-
-def _handlers(tree):
-    """The launch file's exit handlers, run with stand-ins for launch's EmitEvent and Shutdown
-    (launch is not on PyPI): what they would emit, as plain tuples."""
-    funcs = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name.startswith("_shutdown")]
-    scope = {"EmitEvent": lambda event: ("EmitEvent", event), "Shutdown": lambda reason: ("Shutdown", reason)}
-    exec(compile(ast.Module(body=funcs, type_ignores=[]), str(LAUNCH_FILE), "exec"), scope)  # noqa: S102
-    return {f.name: scope[f.name] for f in funcs}
-
-
-def test_launch_description():
-    launch = pytest.importorskip("launch", reason="ROS 2 'launch' is not installed (not on PyPI): needs a Jazzy install")
-    if not hasattr(launch, "LaunchDescription"):
-        pytest.skip("ROS 2 'launch' is not installed (not on PyPI; only this repository's launch/ folder imports"
-                    " as a namespace package): needs a Jazzy install")
-    pytest.importorskip("launch_ros", reason="ROS 2 'launch_ros' is not installed (not on PyPI): needs a Jazzy install")
-    from launch_ros.actions import Node
-
+def _module():
+    need_ros2()
     spec = importlib.util.spec_from_file_location("hfv_sim_launch", LAUNCH_FILE)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    ld = mod.generate_launch_description()
-    nodes = [e for e in ld.entities if isinstance(e, Node)]
-    # the plant twice (with and without the recorder in its wait list, by the `bag` argument)
-    assert sorted(n.node_executable for n in nodes) == sorted(NODES + ("plant", "recorder"))
-    assert all(n.node_package == "hfv_control" for n in nodes)
-    args = {a.name: a for a in ld.get_launch_arguments()}
-    assert {"params_file", "namespace", "bag", "publish_clock", "use_sim_time"} <= set(args)
+    return mod
+
+
+def test_the_launch_description_declares_every_argument():
+    ld = _module().generate_launch_description()
+    assert {a.name for a in ld.get_launch_arguments()} == ARGUMENTS
+
+
+def test_scenario_names_files_and_typed_arguments(tmp_path):
+    mod = _module()
+    share = tmp_path / "share"
+    (share / "config").mkdir(parents=True)
+    for name in ("paper_harsh", "paper_ideal"):
+        (share / "config" / f"{name}.yaml").write_text("/**:\n  ros__parameters: {}\n")
+    assert mod.scenario_file("paper_ideal", str(share)) == str(share / "config" / "paper_ideal.yaml")
+    own = tmp_path / "mine.yaml"
+    own.write_text("/**:\n  ros__parameters: {}\n")
+    assert mod.scenario_file(str(own), str(share)) == str(own)
+    with pytest.raises(mod.FlightFailed, match="scenario:=paper_hars: not one of paper_harsh, paper_ideal"):
+        mod.scenario_file("paper_hars", str(share))
+    with pytest.raises(mod.FlightFailed, match="no such file"):
+        mod.scenario_file(str(tmp_path / "missing.yaml"), str(share))
+    given = {"law": "nominal", "seed": "3", "duration_s": "2", "mode": ""}
+    assert mod.overrides(given.get) == {"law": "nominal", "seed": 3, "duration_s": 2.0}
+    with pytest.raises(mod.FlightFailed, match="seed:=x: not an integer"):
+        mod.overrides({"law": "", "seed": "x", "duration_s": "", "mode": ""}.get)
+
+
+def _launch(workspace, ros_domain, *args, timeout=180):
+    return workspace.run("ros2", "launch", "hfv_control", "hfv_sim.launch.py", *args, timeout=timeout,
+                         ROS_DOMAIN_ID=ros_domain)
+
+
+def test_a_flight_recorded_with_the_arguments_asked_for_equals_the_offline_core(workspace, ros_domain, tmp_path):
+    """``bag:=`` works (the plant's list parameter survives launch_ros's parameter files, which
+    rcl reads and yaml.safe_load refused); ``scenario``, ``law``, ``seed`` and ``duration_s``
+    reach every node: the bag is that flight, step for step the offline core's."""
+    need_ros2()
+    from hfv_control.io.bag import read_bag, score_bag
+    from hfv_control.sim.offline import simulate
+    from hfv_control.sim.scenarios import run_parameters
+
+    bag = tmp_path / "bag"
+    out = _launch(workspace, ros_domain, f"bag:={bag}", "scenario:=paper_ideal", "law:=nominal", "seed:=3",
+                  "duration_s:=2")
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
+    res = score_bag(bag)
+    assert res["complete"] and (res["scenario"], res["law"], res["seed"], res["duration_s"]) == (
+        "paper_ideal", "nominal", 3, 2.0), res
+    f = read_bag(bag)
+    ref = simulate(run_parameters("paper_ideal", law="nominal", sets={"seed": 3, "duration_s": 2.0}))
+    np.testing.assert_array_equal(f.x, ref.x)
+    np.testing.assert_array_equal(f.u, ref.u)
+    assert "process has died" not in out.stdout and "exit code" not in out.stdout, out.stdout[-3000:]
+
+
+def test_a_flight_that_fails_makes_ros2_launch_exit_1(workspace, ros_domain, tmp_path):
+    """A realtime flight that misses its thresholds (none is met with a 0 ms overrun allowed)
+    ends realtime_missed: the plant exits 1, and so does ``ros2 launch``, naming it."""
+    need_ros2()
+    strict = tmp_path / "strict.yaml"
+    strict.write_text("/**:\n  ros__parameters:\n    realtime.max_overrun_ms: 0.0\n")
+    out = _launch(workspace, ros_domain, "mode:=realtime", "duration_s:=0.5", f"params_file:={strict}")
+    assert out.returncode == 1, out.stdout[-3000:]
+    assert "realtime_missed" in out.stdout and "plant-1 exited with status 1" in out.stdout, out.stdout[-3000:]
+
+
+def test_ctrl_c_ends_every_node_within_the_grace_and_the_bag_is_readable(workspace, ros_domain, tmp_path):
+    """SIGINT to ``ros2 launch`` mid-flight: every node ends on launch's own SIGINT (no SIGTERM,
+    no SIGKILL after launch's 5 s), and the bag is closed and scored as incomplete.
+    (20 of 20 trials: make soak.)"""
+    need_ros2()
+    from hfv_control.io.bag import score_bag
+    for trial in range(2):
+        bag, log = tmp_path / f"bag{trial}", tmp_path / f"launch{trial}.log"
+        pr = workspace.start("ros2", "launch", "hfv_control", "hfv_sim.launch.py", f"bag:={bag}", "duration_s:=60",
+                             log=log, ROS_DOMAIN_ID=ros_domain)
+        try:
+            deadline = time.monotonic() + 120
+            while "flight starts" not in log.read_text() and time.monotonic() < deadline:
+                time.sleep(0.1)
+            time.sleep(1.0)
+            pr.send_signal(signal.SIGINT)
+            rc = pr.wait(timeout=30)
+        finally:
+            if pr.poll() is None:
+                os.killpg(pr.pid, signal.SIGKILL)
+                pr.wait()
+        text = log.read_text()
+        assert rc == 0, text[-3000:]
+        assert text.count("process has finished cleanly") == 5, text[-3000:]
+        assert "SIGTERM" not in text and "SIGKILL" not in text and "Traceback" not in text, text[-3000:]
+        res = score_bag(bag)
+        assert not res["complete"] and res["status"] == "interrupted", res
+        assert res["ends_at_s"] > 0.0
