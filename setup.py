@@ -14,6 +14,7 @@ CONSOLE_SCRIPTS = [
     "hfv-score = hfv_control.tools.score:main",
     "hfv-replay = hfv_control.tools.replay:main",
     "hfv-analyze = hfv_control.tools.analyze:main",
+    "hfv-param = hfv_control.tools.param:main",
     # the nodes
     "plant = hfv_control.ros.entry:plant",
     "disturbance_injector = hfv_control.ros.entry:disturbance_injector",

@@ -3,7 +3,7 @@ python -m hfv_control.tools.docs --write docs/parameters.md), and the README is 
 from pathlib import Path
 
 from hfv_control.core.specs import SCHEMA
-from hfv_control.ros.recorder_node import SPECS as RECORDER_SPECS
+from hfv_control.core.specs import RECORDER_SPECS
 from hfv_control.tools.docs import BEGIN, END, parameter_table
 
 ROOT = Path(__file__).resolve().parent.parent
