@@ -333,7 +333,7 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
         for n in nodes:
             ex.add_node(n)
         try:
-            _wait(ex, collector, p, timeout_s, progress, slice_s=float(__import__("os").environ.get("HFV_SLICE", "0.1")))
+            _wait(ex, collector, p, timeout_s, progress, slice_s=0.1)
             _drain_recorder(ex, nodes)
         finally:
             ex.shutdown()
