@@ -10,6 +10,8 @@ import math
 import sys
 from typing import Any, Sequence
 
+import numpy as np
+
 from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
@@ -79,46 +81,116 @@ def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
     return "\n".join(lines)
 
 
-def plot(loops: dict[str, dict[str, Any]], results: dict[str, dict[str, dict[str, Any]]], path: str,
-         title: str) -> None:
-    """Bode (magnitude, phase) and Nyquist of every law's ``L``, both domains overlaid; the
-    gain crossover and the gain bounds (``-1/k`` on the Nyquist plot) marked."""
-    import warnings
+#: One colour per domain, the same in the Bode and the Nyquist panels; the continuous curves
+#: and markers are drawn wide and the discrete ones narrow over them, so neither hides the
+#: other where they agree.
+DOMAIN_STYLE = {"continuous": {"color": "tab:blue", "lw": 2.6, "ms": 12.0, "mew": 2.6, "zorder": 2},
+                "discrete": {"color": "tab:orange", "lw": 1.2, "ms": 7.0, "mew": 1.3, "zorder": 3}}
+#: The Nyquist view reaches a -1/k marker only up to this distance from the origin: further out,
+#: -1 and the unit circle shrink until the phase margin cannot be read; the rest are named in a note.
+NYQUIST_VIEW = 4.0
 
-    import control
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(loops), 3, figsize=(16, 4.2 * len(loops)), squeeze=False)
+def _phase_deg(response, crossover: float | None) -> np.ndarray:
+    """The unwrapped phase of ``response`` (deg), shifted by whole turns so that it reads
+    -180 + PM at the gain crossover (else lies in (-360, 0] at the lowest frequency)."""
+    phase = np.degrees(np.unwrap(np.angle(response.complex)))
+    omega = response.omega
+    at = np.interp(np.log(crossover), np.log(omega), phase) if crossover else phase[0]
+    return phase - 360.0 * np.ceil(at / 360.0)
+
+
+def _nyquist_view(markers: list[tuple[str, float, float]]) -> tuple[tuple[float, float], float, list]:
+    """``((x_min, x_max), half height, markers left out)`` of a square view holding -1, the
+    origin and the ``(domain, k, -1/k)`` markers within :data:`NYQUIST_VIEW`."""
+    inside = [m for _, _, m in markers if abs(m) <= NYQUIST_VIEW]
+    x_min = min(-2.0, min(inside, default=0.0) - 0.5)
+    x_max = 1.0
+    return (x_min, x_max), (x_max - x_min) / 2.0, [mk for mk in markers if abs(mk[2]) > NYQUIST_VIEW]
+
+
+def figure(loops: dict[str, dict[str, Any]], results: dict[str, dict[str, dict[str, Any]]], title: str):
+    """The Bode (|L| in dB, phase in deg) and Nyquist panels of every law's ``L``, one row a law,
+    both domains overlaid in their colours (:data:`DOMAIN_STYLE`): the gain crossover (dotted,
+    its phase margin in the legend), the discrete loop's Nyquist frequency (dashed), -1, the
+    unit circle and the gain bounds (``-1/k``; those outside the view named below it).
+    Returns the matplotlib Figure (built without pyplot: nothing is shown or left open)."""
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MultipleLocator
+
+    fig = Figure(figsize=(19, 4.6 * len(loops)), layout="constrained")
+    axes = fig.subplots(len(loops), 3, squeeze=False, width_ratios=(1.0, 1.0, 1.15))
     for row, (law, by_domain) in zip(axes, loops.items()):
+        mag, ph, nyq = row
+        markers = []
         for domain, loop in by_domain.items():
-            m = results[law][domain]
-            control.bode_plot(loop.frequency_response(analysis.frequency_grid(loop)), ax=row[:2, None],
-                              label=domain)
-            with warnings.catch_warnings():  # the open contour's encirclement count; stability comes from the poles
-                warnings.simplefilter("ignore", UserWarning)
-                control.nyquist_plot(loop, ax=row[2:3, None], label=domain)
-            if m["crossover_rad_s"] is not None:  # a loop with no gain crossover has no PM to mark
-                row[0].axvline(m["crossover_rad_s"], ls=":", lw=0.8, color="k")
-                row[1].axvline(m["crossover_rad_s"], ls=":", lw=0.8, color="k")
-                row[1].annotate(f"{domain}: PM {m['phase_margin_deg']:.1f} deg at {m['crossover_rad_s']:.4g} rad/s",
-                                xy=(0.02, 0.05 if domain == "continuous" else 0.15), xycoords="axes fraction",
-                                fontsize=8)
+            m, style = results[law][domain], DOMAIN_STYLE[domain]
+            wc = m["crossover_rad_s"]
+            fr = loop.frequency_response(analysis.frequency_grid(loop))
+            mag.semilogx(fr.omega, 20.0 * np.log10(np.abs(fr.complex)), label=domain, **style)
+            ph.semilogx(fr.omega, _phase_deg(fr, wc), label=domain, **style)
+            nyq.plot(fr.complex.real, fr.complex.imag, label=domain, **style)
+            nyq.plot(fr.complex.real, -fr.complex.imag, ls="--", **{**style, "lw": 0.8, "alpha": 0.6})
+            if wc is not None:  # a loop with no gain crossover has no PM to mark
+                dm = m["delay_margin_s"]
+                for ax in (mag, ph):
+                    ax.axvline(wc, ls=":", lw=0.7 * style["lw"], color=style["color"], zorder=style["zorder"],
+                               label=f"{domain} crossover: {wc:.4g} rad/s, PM {m['phase_margin_deg']:.1f} deg"
+                                     + ("" if dm is None else f", DM {1e3 * dm:.3g} ms"))
+                at = complex(loop(np.exp(1j * wc * loop.dt) if loop.isdtime() else 1j * wc))
+                nyq.plot(at.real, at.imag, "o", mfc="none", label=f"{domain}: L at the crossover",
+                         **{**style, "ms": 0.7 * style["ms"]})
+            if loop.isdtime():
+                wn = np.pi / loop.dt
+                for ax in (mag, ph):
+                    ax.axvline(wn, ls="--", lw=style["lw"], color=style["color"],
+                               label=f"Nyquist frequency pi/h, {wn:.4g} rad/s")
             for k in (m["gain_margin_low"], m["gain_margin_high"]):
                 if k is not None:
-                    row[2].plot([-1.0 / k], [0.0], "x", ms=9, label=f"{domain}: -1/k at k = {k:.4g}")
-        row[1].axhline(-180.0, lw=0.6, color="k")
-        row[0].set_title(f"{law}: |L|, L = -K P")
-        row[1].set_title(f"{law}: phase of L")
-        row[2].set_title(f"{law}: Nyquist (near -1)")
-        row[2].set_xlim(-3.0, 1.0)
-        row[2].set_ylim(-2.0, 2.0)
-        row[2].legend(fontsize=7, loc="lower left")
-    fig.suptitle(title)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.3 / fig.get_figheight()))
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+                    markers.append((domain, k, -1.0 / k))
+        mag.axhline(0.0, lw=0.7, color="k", label="0 dB, -180 deg")
+        ph.axhline(-180.0, lw=0.7, color="k", label="0 dB, -180 deg")
+        ph.yaxis.set_major_locator(MultipleLocator(45.0 if np.ptp(ph.get_ylim()) <= 270.0 else 90.0))
+        for ax in (mag, ph):
+            ax.set_xlabel("frequency (rad/s)")
+            ax.grid(True, which="major", lw=0.4, alpha=0.6)
+        mag.set_ylabel("|L| (dB)")
+        ph.set_ylabel("phase of L (deg)")
+        mag.set_title(f"{law}: magnitude of L = -K P")
+        ph.set_title(f"{law}: phase of L, margins")
+        (x_min, x_max), half, out = _nyquist_view(markers)
+        for domain, k, m in markers:
+            if abs(m) <= NYQUIST_VIEW:
+                nyq.plot(m, 0.0, "x", label=f"{domain}: -1/k = {m:.3g} (k = {k:.4g})", **DOMAIN_STYLE[domain])
+        circle = np.exp(1j * np.linspace(0.0, 2.0 * np.pi, 361))
+        nyq.plot(circle.real, circle.imag, color="0.5", lw=0.7, ls=":", label="|L| = 1")
+        nyq.plot(-1.0, 0.0, "P", ms=8, color="k", label="-1")
+        nyq.plot([], [], color="0.5", lw=0.8, ls="--", label="omega < 0 (mirror)")
+        nyq.set_xlim(x_min, x_max)
+        nyq.set_ylim(-half, half)
+        nyq.set_aspect("equal", adjustable="box")
+        nyq.set_xlabel("Re L")
+        nyq.set_ylabel("Im L")
+        nyq.set_title(f"{law}: Nyquist of L near -1")
+        nyq.grid(True, lw=0.4, alpha=0.6)
+        legend = {}  # one legend a row, beside it: inside a panel it would cover the curves
+        for ax in row:
+            for handle, label in zip(*ax.get_legend_handles_labels()):
+                legend.setdefault(label, handle)
+        nyq.legend(legend.values(), legend.keys(), fontsize=8.5, loc="upper left", bbox_to_anchor=(1.03, 1.0),
+                   borderaxespad=0.0)
+        if out:
+            nyq.annotate("outside the view: " + "; ".join(f"{d} -1/k = {m:.3g} (k = {k:.4g})" for d, k, m in out),
+                         xy=(0.0, 0.0), xycoords="axes fraction", xytext=(0.0, -34.0), textcoords="offset points",
+                         va="top", fontsize=9)
+    fig.suptitle(title, fontsize=13)
+    return fig
+
+
+def plot(loops: dict[str, dict[str, Any]], results: dict[str, dict[str, dict[str, Any]]], path: str,
+         title: str) -> None:
+    """Write :func:`figure` to ``path`` (PNG)."""
+    figure(loops, results, title).savefig(path, dpi=90)
 
 
 def bode_sheet(path: str, scenario: str = "paper_ideal") -> None:

@@ -309,3 +309,42 @@ def test_adaptation_final_explains_the_realistic_divergence(capsys):
                      "--adaptation", "final", "--json", "-"]) == 0
     harsh = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
     assert harsh["delay_margin_s"] == pytest.approx(7.21e-3, abs=0.01e-3)
+
+
+def test_bode_nyquist_figure_reads_in_db_and_degrees_one_colour_a_domain_and_names_markers_off_view():
+    """hybrid, paper_ideal, both domains: |L| in dB and the phase in deg against a labelled
+    frequency axis (0 dB and -180 + PM at the crossover, as the margins say); each domain in one
+    colour over the three panels; the crossover and Nyquist-frequency lines labelled; the Nyquist
+    view holds -1 and the markers near it, and names the two -1/k (near -28.9) left out."""
+    p = run_parameters("paper_ideal", law="hybrid")
+    results = {"hybrid": {d: analysis.analyze(p, d) for d in analysis.DOMAINS}}
+    loops = {"hybrid": {d: analysis.build_loop(p, d).open_loop for d in analysis.DOMAINS}}
+    mag, ph, nyq = cli.figure(loops, results, "test").axes
+    assert mag.get_ylabel() == "|L| (dB)" and ph.get_ylabel() == "phase of L (deg)"
+    assert mag.get_xlabel() == ph.get_xlabel() == "frequency (rad/s)" and mag.get_xscale() == "log"
+    assert (nyq.get_xlabel(), nyq.get_ylabel()) == ("Re L", "Im L")
+    lines = {ax: {ln.get_label(): ln for ln in ax.get_lines()} for ax in (mag, ph, nyq)}
+    colours = {d: {lines[ax][d].get_color() for ax in (mag, ph, nyq)} for d in analysis.DOMAINS}
+    assert all(len(c) == 1 for c in colours.values()) and colours["continuous"] != colours["discrete"]
+    for d, m in results["hybrid"].items():
+        wc, style = m["crossover_rad_s"], cli.DOMAIN_STYLE[d]
+        w, db = lines[mag][d].get_data()
+        _, deg = lines[ph][d].get_data()
+        assert abs(np.interp(np.log(wc), np.log(w), db)) < 0.05  # |L| = 1 is 0 dB
+        assert np.interp(np.log(wc), np.log(w), deg) == pytest.approx(-180.0 + m["phase_margin_deg"], abs=0.1)
+        crossover = [ln for label, ln in lines[mag].items() if label.startswith(f"{d} crossover: {wc:.4g} rad/s")]
+        assert len(crossover) == 1 and crossover[0].get_xdata()[0] == wc and crossover[0].get_linestyle() == ":"
+        assert f"PM {m['phase_margin_deg']:.1f} deg" in crossover[0].get_label()
+        assert crossover[0].get_color() == style["color"]
+    wn = np.pi / loops["hybrid"]["discrete"].dt
+    nyquist_f = lines[mag][f"Nyquist frequency pi/h, {wn:.4g} rad/s"]
+    assert nyquist_f.get_xdata()[0] == wn and nyquist_f.get_linestyle() == "--"
+    (x0, x1), (y0, y1) = nyq.get_xlim(), nyq.get_ylim()
+    assert x0 < -1.0 < x1 and y0 < 0.0 < y1 and "-1" in lines[nyq]
+    shown = [ln for label, ln in lines[nyq].items() if "-1/k" in label]
+    assert [ln.get_label() for ln in shown] == ["discrete: -1/k = -0.125 (k = 7.985)"]
+    assert all(x0 < ln.get_xdata()[0] < x1 for ln in shown)
+    note = [t.get_text() for t in nyq.texts if t.get_text().startswith("outside the view:")]
+    lows = {d: results["hybrid"][d]["gain_margin_low"] for d in analysis.DOMAINS}
+    assert note == ["outside the view: " + "; ".join(f"{d} -1/k = {-1 / k:.3g} (k = {k:.4g})" for d, k in lows.items())]
+    assert all(-1 / k < x0 for k in lows.values())
