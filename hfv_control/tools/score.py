@@ -18,9 +18,7 @@ import io
 import json
 import sys
 from pathlib import Path
-from typing import Sequence
-
-import numpy as np
+from typing import Mapping, Sequence
 
 from hfv_control.core.laws import LAWS
 from hfv_control.io.bag import BagError, Flight, bags_in, describe_incomplete, read_bag, score_bag
@@ -28,20 +26,47 @@ from hfv_control.io.report import comparison_table, fmt_num, fmt_ts, render, wri
 from hfv_control.tools.common import console
 
 
+def flown_laws(f: Flight) -> list[str]:
+    """The laws the flight flew: its start law, then each one it was switched to (a retune of ``law``)."""
+    return [f.info.get("law"), *(ch["new"] for ch in f.retunes if ch["parameter"] == "law")]
+
+
 def bag_series(f: Flight) -> dict:
+    """The sheet's series (:func:`hfv_control.io.plot.figure`) of a flight: the observer's
+    estimate only if a law it flew has an observer, the adaptation only if one adapts."""
     from hfv_plant import topics as T
-    law = f.info.get("law")
-    dhat = f.dhat if law in LAWS and LAWS[law].observer else np.zeros_like(f.dhat)
-    return {"t": f.t, "x": f.x, "u": f.u, "d": f.d, "dhat": dhat, "y": f.y[:, :T.OUTPUTS.index("elevator_applied")],
-            "theta2": f.adaptation[:, T.ADAPTATION.index("theta2")]}
+    specs = [LAWS[law] for law in flown_laws(f) if law in LAWS]
+    series = {"t": f.t, "x": f.x, "u": f.u, "d": f.d, "y": f.y[:, :T.OUTPUTS.index("elevator_applied")]}
+    if any(s.observer for s in specs):
+        series["dhat"] = f.dhat
+    if any(s.adaptive for s in specs):
+        series["theta1"] = f.adaptation[:, [T.ADAPTATION.index(f"theta1_{n}") for n in ("alpha", "q", "theta")]]
+        series["theta2"] = f.adaptation[:, T.ADAPTATION.index("theta2")]
+    return series
 
 
-def plot_bag(path: str | Path, out: str | Path) -> None:
+def retune_marks(retunes: Sequence[Mapping]) -> list:
+    """One :class:`hfv_control.io.plot.Mark` per time the flight was retuned, naming every change
+    made then (a change several nodes announced, as ``law`` is, once, with its nodes); a law
+    switch when ``law`` is among them."""
+    from hfv_control.io.plot import Mark
+    by_time: dict[float, dict[tuple, list[str]]] = {}
+    for ch in retunes:
+        change = (ch["parameter"], str(ch["old"]), str(ch["new"]))
+        by_time.setdefault(ch["t_s"], {}).setdefault(change, []).append(ch["node"].lstrip("/"))
+    return [Mark(t, "; ".join(f"{name} {old} -> {new} ({', '.join(nodes)})"
+                             for (name, old, new), nodes in changes.items()),
+                 any(name == "law" for name, _, _ in changes))
+            for t, changes in sorted(by_time.items())]
+
+
+def plot_bag(path: str | Path, out: str | Path):
+    """Write the flight sheet of the bag at ``path`` to ``out``, its retunes marked; returns the Figure."""
     from hfv_control.io.plot import figure
     f = read_bag(path)
     info = f.info
-    figure(bag_series(f), f.reference(), f"{info.get('scenario')} / {info.get('law')} / seed {info.get('seed')}",
-           str(out))
+    title = f"{info.get('scenario')} / {info.get('law')} / seed {info.get('seed')}"
+    return figure(bag_series(f), f.reference(), title, str(out), marks=retune_marks(f.retunes))
 
 
 def parameters_known(r) -> bool:

@@ -12,6 +12,7 @@ import numpy as np
 from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
+from hfv_control.core.base import LAWS
 from hfv_control.tools.common import add_scenario_arguments, console, parameters_from, require_positive
 from hfv_control.io.report import channel_table, comparison_table, paper_row, write_json
 from hfv_control.sim.scenarios import changed_from_scenario
@@ -37,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", default=None, help="seed of the run's draws (default 0)")
     ap.add_argument("--duration", default=None, metavar="S", help="simulated seconds (default 20)")
     ap.add_argument("--csv", metavar="FILE", help="write the time series, one row per control step")
+    ap.add_argument("--plot", metavar="FILE.png", help="a Figure-7-style sheet of the flight (as hfv-score --plot)")
     return ap
 
 
@@ -51,6 +53,24 @@ def result_dict(run) -> dict:
     return {"scenario": p["scenario"], "law": p["law"], "seed": p["seed"], "iy_ratio": run.iy_ratio,
             "duration_s": p["duration_s"], "rate_hz": p["control_rate_hz"],
             "changed_from_scenario": changed_from_scenario(p), "ess_window_s": p["metrics.ess_window_s"], **scored}
+
+
+def run_series(run) -> dict:
+    """The sheet's series (:func:`hfv_control.io.plot.figure`) of a run: the observer's estimate
+    only for a law with an observer, the adaptation only for one that adapts."""
+    spec = LAWS[run.params["law"]]
+    series = {"t": run.t, "x": run.x, "u": run.u, "d": run.d, "y": run.y}
+    if spec.observer:
+        series["dhat"] = run.dhat
+    if spec.adaptive:
+        series["theta1"], series["theta2"] = run.theta1, run.theta2
+    return series
+
+
+def write_plot(path: str, run) -> None:
+    from hfv_control.io.plot import figure
+    p = run.params
+    figure(run_series(run), run.r, f"{p['scenario']} / {p['law']} / seed {p['seed']}", path)
 
 
 def write_csv(path: str, run) -> None:
@@ -118,6 +138,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.csv:
             write_csv(args.csv, run)
+        if args.plot:
+            write_plot(args.plot, run)
         if args.json:
             write_json(res, args.json)
     except OSError as e:
