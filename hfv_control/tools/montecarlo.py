@@ -116,22 +116,35 @@ def per_run_columns(res: Mapping, metrics: Sequence[str]) -> dict[str, dict[str,
     return {law: {m: np.array(v, float) for m, v in cols.items()} for law, cols in got.items()}
 
 
-def plot(res: Mapping, path: str) -> None:
-    """Box plots side by side: one panel per metric, one box per law."""
-    import matplotlib
+#: Why a law (then every law) has no value of a metric to box: ts is taken on the settled runs,
+#: ess and ov on those that did not diverge.
+EMPTY_WHY = {"ts_s": ("no run settled", "no run of any law settled: no ts to show\n(ts is taken on the settled"
+                                          " runs only)"),
+             "ess": ("every run diverged", "every run of every law diverged:\nno ess to show"),
+             "ov_pct": ("every run diverged", "every run of every law diverged:\nno ov to show")}
+#: The unit of each metric's specification limit.
+SPEC_UNITS = {"ts_s": "s", "ess": "rad", "ov_pct": "%"}
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def figure(res: Mapping):
+    """Box plots side by side, one panel per metric (its unit on the y axis), one box per law
+    (whiskers p5-p95), the specification's limit dashed; a law with nothing to box says why at
+    its place, and a panel with nothing at all says so across it. Returns the matplotlib Figure."""
+    from matplotlib.figure import Figure
 
     laws = list(res["results"])
     columns = per_run_columns(res, METRICS)
-    fig, axes = plt.subplots(1, 3, figsize=(4.2 * 3, 4.6), constrained_layout=True)
+    fig = Figure(figsize=(4.4 * 3, 4.8), layout="constrained")
+    axes = fig.subplots(1, 3)
     for ax, m in zip(axes, METRICS):
-        data, labels = [], []
-        for law in laws:
+        limit = res["margins"][m]
+        data, labels, empty = [], [], []
+        for i, law in enumerate(laws, 1):
             r = res["results"][law]
             v = columns[law][m]
             data.append(v if v.size else np.array([np.nan]))
+            if not v.size:
+                empty.append(i)
             lab = law
             if m == "ts_s":
                 lab += f"\n{100 * r['settle_rate']:.0f} % settled"
@@ -139,19 +152,35 @@ def plot(res: Mapping, path: str) -> None:
                 lab += f"\n{100 * r['diverged_rate']:.0f} % diverged, not shown"
             labels.append(lab)
         ax.boxplot(data, showfliers=True, whis=(5, 95))
-        ax.set_xticks(range(1, len(laws) + 1), labels, rotation=30 if len(laws) > 3 else 0, fontsize=8)
+        ax.set_xticks(range(1, len(laws) + 1), labels, rotation=30 if len(laws) > 3 else 0, fontsize=8.5)
         ax.set_title(f"theta {METRIC_LABELS[m]}")
+        ax.set_ylabel(METRIC_LABELS[m])
         if m == "ess":
             ax.set_yscale("log")
-        limit = res["margins"][m]
-        ax.axhline(limit, color="tab:red", lw=0.8, ls="--", label="margin (docs/design.md)")
+        ax.axhline(limit, color="tab:red", lw=1.0, ls="--",
+                   label=f"spec limit: {METRIC_LABELS[m].split()[0]} <= {limit:g} {SPEC_UNITS[m]}")
+        what, across = EMPTY_WHY[m]
+        if len(empty) == len(laws):  # nothing to scale the axis on: the limit in the middle
+            ax.set_ylim(*((limit / 10.0, limit * 10.0) if m == "ess" else (0.0, 2.0 * limit)))
+            ax.text(0.5, 0.25, across, transform=ax.transAxes, ha="center", va="center", fontsize=10)
+        else:
+            for i in empty:
+                ax.text(i, 0.5, what, transform=ax.get_xaxis_transform(), rotation=90, ha="center", va="center",
+                        fontsize=9, color="0.3")
         ax.grid(True, axis="y", alpha=0.3)
-    axes[0].legend(loc="best", fontsize=7)
+    # one key for the three panels, under them: inside a panel it could cover a box
+    fig.legend(*zip(*(h for ax in axes for h in zip(*ax.get_legend_handles_labels()))), loc="outside lower center",
+               ncol=3, fontsize=9, frameon=False, title_fontsize=9,
+               title="the specification ('in spec' in the table; docs/design.md, section 4)")
     a, b = res["draw_seeds"]
     fig.suptitle(f"{res['scenario']}: {res['runs']} runs per law (seeds {a}..{b}), varying "
                  f"{', '.join(res['vary']) or 'nothing'}; whiskers p5-p95", fontsize=10)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
+
+
+def plot(res: Mapping, path: str) -> None:
+    """Write :func:`figure` to ``path`` (PNG)."""
+    figure(res).savefig(path, dpi=110)
 
 
 # -- command line ------------------------------------------------------------

@@ -566,3 +566,28 @@ def test_a_batch_refuses_per_run_actuators_the_law_would_assume():
         simulate_batch([p, dict(p, elevator_delay_steps=3)], record="theta")
     q = dict(p, **{"model.actuator": "custom"})
     assert simulate_batch([q, dict(q, elevator_delay_steps=3)], record="theta").theta_results.shape[0] == 2
+
+
+def test_box_plots_name_the_spec_limit_and_say_why_a_box_or_a_panel_is_empty():
+    """Each panel's y axis carries its unit and its dashed line is the specification's limit,
+    labelled so (not a 'margin'). paper_harsh, 5 s: hybrid settles, nominal does not, so the ts
+    panel says 'no run settled' at nominal's place; 2 s (the ess window is the whole flight):
+    no run of either law settles, and the empty ts panel says why across it."""
+    res = run_campaign(Campaign(laws=("nominal", "hybrid"), runs=3, sets=("duration_s=5",)), progress="off")
+    axes = montecarlo.figure(res).axes
+    assert [ax.get_ylabel() for ax in axes] == ["ts (s)", "ess (rad)", "ov (%)"]
+    spec = [[ln for ln in ax.get_lines() if ln.get_label().startswith("spec limit")] for ax in axes]
+    assert [ln.get_label() for (ln,) in spec] == ["spec limit: ts <= 3 s", "spec limit: ess <= 0.0015 rad",
+                                                  "spec limit: ov <= 3 %"]
+    assert [ln.get_ydata()[0] for (ln,) in spec] == [res["margins"][m] for m in montecarlo.METRICS]
+    assert not any("margin" in ln.get_label() for ax in axes for ln in ax.get_lines())
+    ts = axes[0]
+    assert [res["results"][law]["settle_rate"] for law in ("nominal", "hybrid")] == [0.0, 1.0]
+    assert [(t.get_text(), t.get_position()[0]) for t in ts.texts] == [("no run settled", 1)]
+    fig = montecarlo.figure(run_campaign(Campaign(laws=("nominal", "hybrid"), runs=2, sets=("duration_s=2",)),
+                                         progress="off"))
+    ts = fig.axes[0]
+    assert [t.get_text() for t in ts.texts] == [
+        "no run of any law settled: no ts to show\n(ts is taken on the settled runs only)"]
+    assert ts.get_ylim() == (0.0, 6.0)  # the limit in view, not an empty axis scaled on nothing
+    assert [t.get_text() for t in fig.legends[0].get_texts()][0] == "spec limit: ts <= 3 s"
