@@ -89,6 +89,9 @@ DOMAIN_STYLE = {"continuous": {"color": "tab:blue", "lw": 2.6, "ms": 12.0, "mew"
 #: The Nyquist view reaches a -1/k marker only up to this distance from the origin: further out,
 #: -1 and the unit circle shrink until the phase margin cannot be read; the rest are named in a note.
 NYQUIST_VIEW = 4.0
+#: Phase tick steps (deg), the finest that gives at most 8 ticks: a delay turns the discrete
+#: phase through several turns before the Nyquist frequency.
+PHASE_STEPS = (45.0, 90.0, 180.0, 360.0, 720.0)
 
 
 def _phase_deg(response, crossover: float | None) -> np.ndarray:
@@ -150,7 +153,9 @@ def figure(loops: dict[str, dict[str, Any]], results: dict[str, dict[str, dict[s
                     markers.append((domain, k, -1.0 / k))
         mag.axhline(0.0, lw=0.7, color="k", label="0 dB, -180 deg")
         ph.axhline(-180.0, lw=0.7, color="k", label="0 dB, -180 deg")
-        ph.yaxis.set_major_locator(MultipleLocator(45.0 if np.ptp(ph.get_ylim()) <= 270.0 else 90.0))
+        span = np.ptp(ph.get_ylim())
+        ph.yaxis.set_major_locator(MultipleLocator(next((step for step in PHASE_STEPS if span / step <= 8.0),
+                                                        PHASE_STEPS[-1])))
         for ax in (mag, ph):
             ax.set_xlabel("frequency (rad/s)")
             ax.grid(True, which="major", lw=0.4, alpha=0.6)
