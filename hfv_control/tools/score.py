@@ -27,8 +27,13 @@ from hfv_control.tools.common import console
 
 
 def flown_laws(f: Flight) -> list[str]:
-    """The laws the flight flew: its start law, then each one it was switched to (a retune of ``law``)."""
-    return [f.info.get("law"), *(ch["new"] for ch in f.retunes if ch["parameter"] == "law")]
+    """The laws the flight flew: its start law, then each one it was switched to (a retune of
+    ``law``; once, though every node that has the parameter announces it)."""
+    laws = [f.info.get("law")]
+    for ch in f.retunes:
+        if ch["parameter"] == "law" and ch["new"] != laws[-1]:
+            laws.append(ch["new"])
+    return laws
 
 
 def bag_series(f: Flight) -> dict:
@@ -61,11 +66,13 @@ def retune_marks(retunes: Sequence[Mapping]) -> list:
 
 
 def plot_bag(path: str | Path, out: str | Path):
-    """Write the flight sheet of the bag at ``path`` to ``out``, its retunes marked; returns the Figure."""
+    """Write the flight sheet of the bag at ``path`` to ``out``, its retunes marked and the laws
+    it flew in its title; returns the Figure."""
     from hfv_control.io.plot import figure
     f = read_bag(path)
     info = f.info
-    title = f"{info.get('scenario')} / {info.get('law')} / seed {info.get('seed')}"
+    laws = " -> ".join(str(law) for law in flown_laws(f))  # a switched flight is not its start law's
+    title = f"{info.get('scenario')} / {laws} / seed {info.get('seed')}"
     return figure(bag_series(f), f.reference(), title, str(out), marks=retune_marks(f.retunes))
 
 

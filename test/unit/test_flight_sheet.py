@@ -83,7 +83,7 @@ def test_a_bag_sheet_marks_its_retunes_once_a_change_and_shows_the_adaptation_of
         monkeypatch, tmp_path):
     """hfv-score --plot: the reference bag (hybrid, 2 s) with retunes set on it; a law switch
     announced by two nodes is one mark; a flight that started nominal and was switched to
-    hybrid gets the estimate and the adaptation panels."""
+    hybrid says so in its title and gets the estimate and the adaptation panels."""
     f = read_bag(REFERENCE_BAG)
     retunes = [{"t_s": 0.5, "node": "/controller", "parameter": "cascade.w_theta", "old": 2.0, "new": 3.0},
                {"t_s": 1.0, "node": "/controller", "parameter": "law", "old": "nominal", "new": "hybrid"},
@@ -95,6 +95,7 @@ def test_a_bag_sheet_marks_its_retunes_once_a_change_and_shows_the_adaptation_of
     assert [t.get_text() for t in fig.legends[1].get_texts()] == [
         "1: t = 0.500 s, retune: cascade.w_theta 2.0 -> 3.0 (controller)",
         "2: t = 1.000 s, law switch: law nominal -> hybrid (controller, observer)"]
+    assert fig.legends[0].get_title().get_text() == "paper_harsh / nominal -> hybrid / seed 0"
     axes = by_label(fig)
     assert "Theta2 (dimensionless)" in axes and "d2, dhat2, q's acceleration (rad/s^2)" in axes
     monkeypatch.setattr(score, "read_bag", lambda path: dataclasses.replace(f, info={**f.info, "law": "nominal"}))
