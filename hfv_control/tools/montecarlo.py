@@ -134,7 +134,7 @@ def figure(res: Mapping):
 
     laws = list(res["results"])
     columns = per_run_columns(res, METRICS)
-    fig = Figure(figsize=(4.4 * 3, 4.8), layout="constrained")
+    fig = Figure(figsize=(3 * max(4.4, 1.5 + 0.9 * len(laws)), 4.8), layout="constrained")
     axes = fig.subplots(1, 3)
     for ax, m in zip(axes, METRICS):
         limit = res["margins"][m]
@@ -149,10 +149,11 @@ def figure(res: Mapping):
             if m == "ts_s":
                 lab += f"\n{100 * r['settle_rate']:.0f} % settled"
             elif r.get("diverged_rate"):
-                lab += f"\n{100 * r['diverged_rate']:.0f} % diverged, not shown"
+                lab += f"\n{100 * r['diverged_rate']:.0f} % diverged"
             labels.append(lab)
         ax.boxplot(data, showfliers=True, whis=(5, 95))
-        ax.set_xticks(range(1, len(laws) + 1), labels, rotation=30 if len(laws) > 3 else 0, fontsize=8.5)
+        tilt = {"rotation": 30, "ha": "right", "rotation_mode": "anchor"} if len(laws) > 3 else {}
+        ax.set_xticks(range(1, len(laws) + 1), labels, fontsize=8.5, **tilt)
         ax.set_title(f"theta {METRIC_LABELS[m]}")
         ax.set_ylabel(METRIC_LABELS[m])
         if m == "ess":
@@ -174,7 +175,7 @@ def figure(res: Mapping):
                title="the specification ('in spec' in the table; docs/design.md, section 4)")
     a, b = res["draw_seeds"]
     fig.suptitle(f"{res['scenario']}: {res['runs']} runs per law (seeds {a}..{b}), varying "
-                 f"{', '.join(res['vary']) or 'nothing'}; whiskers p5-p95", fontsize=10)
+                 f"{', '.join(res['vary']) or 'nothing'}; whiskers p5-p95; diverged runs not boxed", fontsize=10)
     return fig
 
 
