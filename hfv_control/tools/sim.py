@@ -12,6 +12,7 @@ import numpy as np
 from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
+from hfv_control.core.base import LAWS
 from hfv_control.tools.common import add_scenario_arguments, console, parameters_from, require_positive
 from hfv_control.io.report import channel_table, comparison_table, paper_row, write_json
 from hfv_control.sim.scenarios import changed_from_scenario
@@ -37,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", default=None, help="seed of the run's draws (default 0)")
     ap.add_argument("--duration", default=None, metavar="S", help="simulated seconds (default 20)")
     ap.add_argument("--csv", metavar="FILE", help="write the time series, one row per control step")
+    ap.add_argument("--plot", metavar="FILE.png", help="a Figure-7-style sheet of the flight (as hfv-score --plot)")
     return ap
 
 
@@ -64,6 +66,24 @@ def withhold(res: dict, status: str, reason: str) -> None:
     from hfv_plant.metrics import withhold as withhold_numbers
     res.update(status=status, reason=reason, complete=False)
     withhold_numbers(res)
+
+
+def run_series(run) -> dict:
+    """The sheet's series (:func:`hfv_control.io.plot.figure`) of a run: the observer's estimate
+    only for a law with an observer, the adaptation only for one that adapts."""
+    spec = LAWS[run.params["law"]]
+    series = {"t": run.t, "x": run.x, "u": run.u, "d": run.d, "y": run.y}
+    if spec.observer:
+        series["dhat"] = run.dhat
+    if spec.adaptive:
+        series["theta1"], series["theta2"] = run.theta1, run.theta2
+    return series
+
+
+def write_plot(path: str, run) -> None:
+    from hfv_control.io.plot import figure
+    p = run.params
+    figure(run_series(run), run.r, f"{p['scenario']} / {p['law']} / seed {p['seed']}", path)
 
 
 def write_csv(path: str, run) -> None:
@@ -134,6 +154,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.csv:
             write_csv(args.csv, run)
+        if args.plot:
+            write_plot(args.plot, run)
         if args.json:
             write_json(res, args.json)
     except OSError as e:
