@@ -86,6 +86,25 @@ def _domain_busy(domain_id: int, listen_s: float = 0.3) -> bool:
         rclpy.try_shutdown(context=ctx)
 
 
+def next_domain() -> int:
+    """A fresh ROS domain (1..100) no other node talks on, or the user's ``ROS_DOMAIN_ID``."""
+    if _USER_DOMAIN is not None:
+        return int(_USER_DOMAIN)
+    start = _domains_used[-1] if _domains_used else _SESSION_DOMAIN - 1
+    for i in range(1, 101):
+        candidate = 1 + (start + i - 1) % 100
+        if not _domain_busy(candidate):
+            _domains_used.append(candidate)
+            return candidate
+    pytest.fail("no free ROS domain in 1..100 on this machine")
+
+
+@pytest.fixture(scope="module")
+def module_ros_domain():
+    """A domain for a module's fixture that outlives one test (processes started once a module)."""
+    return next_domain()
+
+
 @pytest.fixture
 def ros_domain(monkeypatch):
     """This test's own ROS domain, exported as ``ROS_DOMAIN_ID`` with LOCALHOST discovery.
@@ -97,19 +116,7 @@ def ros_domain(monkeypatch):
     ``ROS_DOMAIN_ID`` the user set pins every test to that domain instead.
     """
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if _USER_DOMAIN is not None:
-        domain = int(_USER_DOMAIN)
-    else:
-        start = _domains_used[-1] if _domains_used else _SESSION_DOMAIN - 1
-        domain = None
-        for i in range(1, 101):
-            candidate = 1 + (start + i - 1) % 100
-            if not _domain_busy(candidate):
-                domain = candidate
-                break
-        if domain is None:
-            pytest.fail("no free ROS domain in 1..100 on this machine")
-        _domains_used.append(domain)
+    domain = next_domain()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
     return domain
 

@@ -95,9 +95,49 @@ def test_a_retune_mid_flight_is_in_the_bag_and_the_score(tmp_path, ros_domain):
     (change,) = score_bag(bag)["retunes"]
     assert change["node"] == "/controller" and change["parameter"] == "cascade.w_theta"
     assert change["old"] == 2.0 and change["new"] == 3.0
-    assert at * 1e-3 <= change["t_s"] <= (at + 1) * 1e-3  # in force from step at + 1
+    # in force from step at + 1 (GatedInjector), and the controller says so on hfv/applied: the bag's
+    # time of the retune is that step's, not when the recorder heard the set (set_s, at most it)
+    assert change["applied"] and change["t_s"] == (at + 1) * period_ns(p["control_rate_hz"]) * 1e-9
+    assert change["set_s"] <= change["t_s"]
     r = subprocess.run([str(BIN / "hfv-score"), str(bag)], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and "retuned at t = 0.40" in r.stdout and "cascade.w_theta 2.0 -> 3.0" in r.stdout
+    assert r.returncode == 0 and "retuned at t = 0.401" in r.stdout and "cascade.w_theta 2.0 -> 3.0" in r.stdout
+
+
+def test_a_law_switched_mid_flight_is_labelled_by_what_flew(tmp_path, ros_domain):
+    """hybrid -> nominal at step 401: the run and the bag say 'hybrid -> nominal at 0.401 s', and
+    no paper row goes beside it (it is no flight of the scenario as configured)."""
+    p = harsh(1.0)
+    at = 400
+    bag = tmp_path / "switched"
+
+    def make(**kw):
+        return GatedInjector(at_ns=at * period_ns(p["control_rate_hz"]),
+                             requests=[("controller", [Parameter("law", value="nominal")])], **kw)
+    run = runner.run_in_process(p, bag=str(bag), timeout_s=120, replace={"disturbance_injector": make})
+    from hfv_control.tools.sim import result_dict
+    assert result_dict(run)["law"] == "hybrid -> nominal at 0.401 s"
+    res = score_bag(bag)
+    assert res["law"] == "hybrid -> nominal at 0.401 s"
+    r = subprocess.run([str(BIN / "hfv-score"), str(bag)], capture_output=True, text=True, timeout=60)
+    assert "hybrid -> nominal at 0.401 s" in r.stdout and "paper" not in r.stdout.split("ours")[-1], r.stdout
+
+
+@pytest.mark.parametrize("name", ["controller2", "controller"], ids=["another name", "the same name"])
+def test_a_second_controller_left_running_is_a_conflict_naming_both(ros_domain, name):
+    """A leftover controller (another law) answering the same states would have the plant fly a
+    mix of two laws: the plant refuses, naming the publishers, from the graph (another name) or
+    from a second command for one step (a twin of the same name)."""
+    from hfv_control.ros.controller_node import ControllerNode
+
+    p = harsh(1.0)
+
+    def second(ctx):
+        return ControllerNode(context=ctx, enable_rosout=False, cli_args=["--ros-args", "-r", f"__node:={name}"],
+                              parameter_overrides=runner.node_parameters(ControllerNode.SPECS, dict(p, law="nominal")))
+    with pytest.raises(runner.RunError, match="conflict") as e:
+        runner.run_in_process(p, timeout_s=60, extra_nodes=[second])
+    msg = str(e.value)
+    assert "/hfv/elevator_cmd" in msg and "/controller" in msg and f"/{name}" in msg, msg
 
 
 def _interrupted_bag(tmp_path: Path) -> Path:
@@ -247,6 +287,9 @@ def test_two_namespaced_flights_in_one_domain_each_equal_their_offline_run(ros_d
             assert collectors[ns].done["status"] == "completed", collectors[ns].done
             for name in ("x", "u", "dhat"):
                 np.testing.assert_array_equal(getattr(ros, name), getattr(ref, name), err_msg=f"{ns} {name}")
+        # /diagnostics names each status by its node's fully qualified name: a monitor tells them apart
+        assert sorted(n.diag.status().name for n in nodes if n.get_name() == "controller") == [
+            "/veh1/controller", "/veh2/controller"]
     finally:
         for n in nodes:
             n.destroy_node()
