@@ -471,7 +471,7 @@ class PlantNode(ParamNode):
         n = self.k + 1
         t = np.arange(n) * self.h_ns * 1e-9
         m = metrics.channel_metrics(t, self.theta[:n], float(self.reference[2]))
-        ts = "diverged" if metrics.diverged(m.ess) else "not settled" if not m.settled else f"{m.ts_s:.2f} s"
+        ts = "diverged" if metrics.diverged(m) else "not settled" if not m.settled else f"{m.ts_s:.2f} s"
         ess = "-" if m.ess is None else f"{m.ess:.2e} rad"
         ov = "-" if m.ov_pct is None else f"{m.ov_pct:.2f} %"
         return f"theta ts {ts}, ess {ess}, ov {ov}"
