@@ -433,21 +433,26 @@ def dhat_rate_batch(gain, h, delta, dhat_prev, dhat):
 
 
 # --- affine inversions: u_ndi = x.kx + dhat.kd + delta.kdelta + r.kr ------------------------------------
-#: k: (4, 3) rows kx, kr, kd, kdelta.
+#: k: the gain vectors kx, kr, kd, kdelta one after another (a flat row, so that a flight's law
+#: row holds them too).
+G_X, G_R, G_D, G_DELTA = 0, 3, 6, 9
+G_SIZE = 12
+
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _dot3(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+def _dot3(a, k, at):
+    """``a . k[at:at + 3]``."""
+    return a[0] * k[at] + a[1] * k[at + 1] + a[2] * k[at + 2]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def affine(k, x, r, dhat, delta):
-    return ((_dot3(x, k[0]) + _dot3(dhat, k[2])) + _dot3(delta, k[3])) + _dot3(r, k[1])
+    return ((_dot3(x, k, G_X) + _dot3(dhat, k, G_D)) + _dot3(delta, k, G_DELTA)) + _dot3(r, k, G_R)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def affine_batch(k, x, r, dhat, delta, out):
-    """``r`` (N, 3): one command per run (broadcast by the caller)."""
+    """``k`` (G_SIZE,); ``r`` (N, 3): one command per run (broadcast by the caller)."""
     for n in range(x.shape[0]):
         out[n] = affine(k, x[n], r[n], dhat[n], delta[n])
 

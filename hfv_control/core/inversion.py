@@ -21,8 +21,9 @@ class AffineInversion:
 
     def __init__(self, kx, kr, kd, kdelta):
         self.kx, self.kr, self.kd, self.kdelta = (np.asarray(k, float) for k in (kx, kr, kd, kdelta))
-        #: the four gain vectors as the kernels take them: rows kx, kr, kd, kdelta
-        self.k = np.ascontiguousarray(np.stack([self.kx, self.kr, self.kd, self.kdelta]))
+        #: the four gain vectors as the kernels take them: kx, kr, kd, kdelta one after another
+        #: (hfv_kernels.step.G_*)
+        self.k = np.concatenate([self.kx, self.kr, self.kd, self.kdelta])
 
     def u_ndi(self, x, r, dhat, delta):
         f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731

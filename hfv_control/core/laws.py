@@ -118,7 +118,7 @@ class Law:
         self.u_model = np.zeros(1)
 
     def kernel_args(self) -> tuple:
-        """The law as :func:`hfv_control.sim.flight.fly` takes it: kind, gains (4, 3), the dhat
+        """The law as :func:`hfv_control.sim.flight.fly` takes it: kind, gains (G_SIZE,), the dhat
         filter's gain and period, MRAC (flag, cfg), the observer (flag, cfg), INDI's filter gain
         and B0[1]; unused parts as neutral arrays."""
         from hfv_kernels import K

@@ -88,7 +88,7 @@ def test_bad_arguments_are_refused_with_the_kernel_and_argument_named():
 def test_a_view_is_read_with_its_strides():
     """Layouts are declared 'A': a strided view gives what its contiguous copy gives."""
     rng = np.random.default_rng(3)
-    k, x, r, dh, de = (rng.normal(size=(4, 3)), rng.normal(size=(5, 6))[:, ::2], rng.normal(size=(5, 3)),
+    k, x, r, dh, de = (rng.normal(size=12), rng.normal(size=(5, 6))[:, ::2], rng.normal(size=(5, 3)),
                        rng.normal(size=(5, 3)), rng.normal(size=(5, 3)))
     assert not x.flags.c_contiguous
     out, ref = np.empty(5), np.empty(5)
