@@ -60,19 +60,24 @@ def as_cfg(values):
     return np.ascontiguousarray(np.asarray(values, dtype=np.float64))
 
 
+def _longest(sizes, cfgs) -> int:
+    """The longest of the lengths ``sizes(cfgs, out)`` gives for a stack of configurations (or one)."""
+    c = np.atleast_2d(as_cfg(cfgs))
+    out = np.empty(c.shape[0])
+    sizes(c, out)
+    return int(out.max())
+
+
 def actuator_state_size(cfg) -> int:
     """The length of an actuator's state for its configuration ``cfg`` (the longest, for a
-    stack of them (N, A_SIZE))."""
-    delay = np.asarray(cfg)[..., K.A_DELAY].astype(np.int64)
-    return int(K.S_FIFO) + int(delay.max())
+    stack of them (N, A_SIZE)): :func:`hfv_kernels.step.actuator_state_len`."""
+    return _longest(K.actuator_state_sizes, cfg)
 
 
 def sensor_state_size(cfg) -> int:
     """The length of the sensors' state for their configuration ``cfg`` (the longest, for a
-    stack of them (N, N_SIZE))."""
-    c = np.asarray(cfg)
-    lines = 3 * (c[..., K.N_DELAY].astype(np.int64) + 1) + c[..., K.N_QDELAY].astype(np.int64)
-    return int(K.N_HIST) + int(lines.max()) + 1
+    stack of them (N, N_SIZE)): :func:`hfv_kernels.step.sensor_state_len`."""
+    return _longest(K.sensor_state_sizes, cfg)
 
 
 def work_size(acfgs, model_cfg, scfgs) -> int:

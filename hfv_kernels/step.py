@@ -138,6 +138,20 @@ S_PREV, S_POS, S_VEL, S_IDX, S_FIFO = 0, 1, 2, 3, 4
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def actuator_state_len(cfg):
+    """The length of the state of the actuator ``cfg``: the fixed part and a slot a period of delay."""
+    return S_FIFO + int(cfg[A_DELAY])
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def actuator_state_sizes(cfgs, out):
+    """``out[n]``: the state length of actuator ``cfgs[n]`` (what ``hfv_kernels.actuator_state_size``
+    sizes states with)."""
+    for n in range(cfgs.shape[0]):
+        out[n] = actuator_state_len(cfgs[n])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def actuator(cfg, u, u_prev):
     """The limits alone: the elevator flown for ``u`` after ``u_prev`` was flown, the rate limit
     (at most ``step`` from the last), then the deflection limit."""
@@ -200,9 +214,24 @@ def actuator_step_batch(cfg, st, u, out):
 N_ON, N_STD, N_BIAS, N_DELAY, N_QSTD, N_QDELAY = 0, 1, 4, 7, 8, 9
 N_SIZE = 10
 #: state: the next slot of the history rings, then the last delay + 1 true states (3 each), then
-#: the last qdot-delay + 1 true qdots; size n_state(cfg)
+#: the last qdot-delay + 1 true qdots (sensor_state_len)
 N_IDX = 0
 N_HIST = 1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def sensor_state_len(cfg):
+    """The length of the state of the sensors ``cfg``: the ring index, the delay + 1 states, the
+    qdot-delay + 1 qdots."""
+    return N_HIST + 3 * (int(cfg[N_DELAY]) + 1) + int(cfg[N_QDELAY]) + 1
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def sensor_state_sizes(cfgs, out):
+    """``out[n]``: the state length of sensors ``cfgs[n]`` (what ``hfv_kernels.sensor_state_size``
+    sizes states with)."""
+    for n in range(cfgs.shape[0]):
+        out[n] = sensor_state_len(cfgs[n])
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -573,9 +602,9 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
     dhat, delta, dhat_prev = w[W_DHAT:W_DHAT + 3], w[W_DELTA:W_DELTA + 3], w[W_DPREV:W_DPREV + 3]
     z, ups, theta1, xm = w[W_Z:W_Z + 3], w[W_UPS:W_UPS + 3], w[W_TH1:W_TH1 + 3], w[W_XM:W_XM + 3]
     ist, tr = w[W_I:W_I + I_SIZE], w[W_T:W_T + T_SIZE]
-    na = S_FIFO + int(acfg[A_DELAY])
-    nm = S_FIFO + int(model_cfg[A_DELAY])
-    ns = N_HIST + 3 * (int(scfg[N_DELAY]) + 1) + int(scfg[N_QDELAY]) + 1
+    na = actuator_state_len(acfg)
+    nm = actuator_state_len(model_cfg)
+    ns = sensor_state_len(scfg)
     if w.shape[0] < W_FIXED + na + nm + ns:  # no bounds checks below: a short row would be overrun
         raise ValueError("fly_one: the scratch row is shorter than this run needs (hfv_kernels.work_size)")
     ast, mst = w[W_FIXED:W_FIXED + na], w[W_FIXED + na:W_FIXED + na + nm]
