@@ -117,19 +117,19 @@ def main(argv=None) -> int:
     bp = BatchPlant([p])
     h_ns = period_ns(p["control_rate_hz"])
     scfg, keys = sensor_cfgs([p])
-    args = (n, h_ns, np.asarray(p["x0"], float), np.radians([0.0, 0.0, p["theta_c_deg"]]),
-            bp, disturbance_cfgs([p]), Actuator.from_params(p, h_ns).cfg[None], scfg, keys,
-            Law(p, bp.a0, bp.b0).kernel_args(), 2.0, 2.0)
+    batch = flight.pack(n, h_ns, np.asarray(p["x0"], float), np.radians([0.0, 0.0, p["theta_c_deg"]]),
+                        bp, disturbance_cfgs([p]), Actuator.from_params(p, h_ns).cfg[None], scfg, keys,
+                        Law(p, bp.a0, bp.b0), 2.0, 2.0)
     computes = []
     for _ in range(5):
         t0 = time.perf_counter()
-        flight.fly(*args, record=True)
+        flight.fly(batch, record=True)
         computes.append(time.perf_counter() - t0)
     t_compute = min(computes)
     bare = []  # the same call keeping only the metrics: the step alone, no series written
     for _ in range(5):
         t0 = time.perf_counter()
-        flight.fly(*args, record=False)
+        flight.fly(batch, record=False)
         bare.append(time.perf_counter() - t0)
     t_bare = min(bare)
 

@@ -80,11 +80,11 @@ def sensor_state_size(cfg) -> int:
     return _longest(K.sensor_state_sizes, cfg)
 
 
-def work_size(acfgs, model_cfg, scfgs) -> int:
+def work_size(runs, law) -> int:
     """The scratch a run of :func:`hfv_kernels.step.fly_one` needs, for the longest of a batch's
-    actuators ``acfgs`` (N, A_SIZE) and sensors ``scfgs`` (N, N_SIZE)."""
-    return (int(K.W_FIXED) + actuator_state_size(acfgs) + actuator_state_size(model_cfg)
-            + sensor_state_size(scfgs))
+    ``runs`` (N, RUN_SIZE) flown with ``law`` (L_SIZE,): :func:`hfv_kernels.step.scratch_layout`."""
+    law = as_cfg(law)
+    return _longest(lambda c, out: K.scratch_sizes(c, law, out), runs)
 
 
 _HELPERS = {"as_cfg": as_cfg, "actuator_state_size": actuator_state_size, "sensor_state_size": sensor_state_size,

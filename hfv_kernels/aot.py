@@ -63,8 +63,8 @@ EXPORTS: dict[str, str] = {
     "mrac_control_batch": "a2 a1 a2 a1 w1",
     "mrac_update_batch": "a1 w2 w1 w2 a2 a1 a1 a2",
     "indi_step_batch": "a1 f f w2 a2 a2 a2 a2 a1 a1 b w1",
-    "fly_serial": "i i a1 a1 a3 a3 a3 a2 a2 a2 a2 u1 i a1 f f b a1 b a1 f f a1 i f f "
-                  "b w3 w3 w2 w3 w3 w3 w2 w3 w2 w2 w2",
+    "scratch_sizes": "a2 a1 w1",
+    "fly_serial": "a1 a3 a2 u1 a1 w3 w2 w2",
 }
 
 

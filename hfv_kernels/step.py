@@ -16,13 +16,16 @@ could load a stale build after that file changed. The cache lives next to this f
 (``NUMBA_CACHE_DIR``, else ``~/.cache/numba``).
 
 Configurations are flat float arrays whose layouts are the constants below (numba reads module
-constants at compile time); per-run states are arrays updated in place. The per-step functions
+constants at compile time); per-run states are arrays updated in place. A whole flight takes
+its arguments packed likewise: the flight (``F_*``), per run its plant (``P_*``), its
+configurations (``RUN_*``) and noise key, the law (``L_*``), the records (``REC_*``). The per-step functions
 are ``inline="always"``: called through numba's calling convention, their array arguments
 cost reference counting on every call, several times the arithmetic of a step.
 
 No kernel but the threaded campaign allocates: the callers hand in every state and every
-scratch array (a run's is :func:`fly_one`'s ``w``, whose length it checks, since nothing
-below is bounds-checked). So every function but :func:`fly_parallel` (whose ``prange`` needs
+scratch array (a run's is :func:`fly_one`'s ``w``, whose length it checks with the function
+the callers size it with, :func:`scratch_layout`, as it checks every packed array's, since
+nothing below is bounds-checked). So every function but :func:`fly_parallel` (whose ``prange`` needs
 numba's runtime, and which makes two empty placeholders a call) is compiled without numba's
 reference-counting runtime (``_nrt=False``; the AOT build likewise): even inlined, each array
 a function body names is counted in and out with atomic operations through calls. A one-off
@@ -563,53 +566,138 @@ def indi_step_batch(k, filter_gain, b0q, st, x, r, dhat, delta, qdot, u_prev, us
 
 
 # =================================== whole flights ===================================
+# A whole flight's arguments are a few packed arrays whose layouts are the constants below, like
+# the configurations above: a field added to a flight, a run or a law is one more offset here,
+# not one more argument of every loop (hfv_control.sim.flight packs them).
 
-#: A run's scratch (``w`` of :func:`fly_one`): its 3-vectors (the truth, the next truth, the
-#: measurement, the disturbance and the one held, the estimate, its rate and last value, the
-#: observer's state and switching term, Theta1, the reference model), INDI's and the metrics'
-#: states, then the plant's actuator, the law's model of it and the sensors (sizes from their
-#: configurations).
-W_X, W_XN, W_XS, W_D, W_DH, W_DHAT, W_DELTA, W_DPREV, W_Z, W_UPS, W_TH1, W_XM = range(0, 36, 3)
-W_I = W_XM + 3
-W_T = W_I + I_SIZE
+#: A flight (``flight``: what every run of a batch shares): the plant steps n, the period
+#: (ns; both integers, exact in a float64), the start state x0 (3), the command r (3), the
+#: metrics' band (% of the step) and steady-state window (s, ending with the run).
+F_N, F_H_NS, F_X0, F_R, F_BAND, F_WINDOW = 0, 1, 2, 5, 8, 9
+F_SIZE = 10
+
+#: A run's truth plant (``plant``, rows of 3, so that each matrix is a (3, 3) view): the
+#: transposed RK4 map of one period phi_t and gamma_t (linear_map), A and B.
+P_PHI, P_GAMMA, P_A, P_B = 0, 3, 6, 9
+P_ROWS = 10
+
+#: A run's configurations (``run``): its disturbance (D_*), actuator (A_*) and sensors (N_*);
+#: its noise key is the uint64 beside it (``key``), its plant the rows above.
+RUN_DIST, RUN_ACT, RUN_SENS = 0, D_SIZE, D_SIZE + A_SIZE
+RUN_SIZE = D_SIZE + A_SIZE + N_SIZE
+
+#: Law kinds (the inversion the controller runs).
+AFFINE, INDI = 0, 1
+#: Where INDI takes its previous input from (hfv_control.core.laws.U_SOURCES).
+FLOWN, MODEL, COMMAND = 0, 1, 2
+#: The law (``law``): its kind (AFFINE, INDI), its gains (G_*: the affine inversion's, or INDI's
+#: pitch-acceleration command), the dhat filter's gain and the period h, MRAC on (0/1) and its
+#: cfg (M_*), the observer on (0/1) and its cfg (O_*), INDI's filter gain and B0[1], the actuator
+#: the law assumes (A_*), where INDI takes its previous input from (FLOWN, MODEL, COMMAND).
+L_KIND = 0
+L_GAINS = L_KIND + 1
+L_DGAIN = L_GAINS + G_SIZE
+L_H = L_DGAIN + 1
+L_MRAC = L_H + 1
+L_M = L_MRAC + 1
+L_OBS = L_M + M_SIZE
+L_O = L_OBS + 1
+L_IGAIN = L_O + O_SIZE
+L_B0Q = L_IGAIN + 1
+L_MODEL = L_B0Q + 1
+L_USOURCE = L_MODEL + A_SIZE
+L_SIZE = L_USOURCE + 1
+
+#: A run's records, a row a control step k (``rec``): the truth, the measurement, the command,
+#: the disturbance, the estimate, Theta1, Theta2 and the reference model (the values u_k is
+#: computed with), the elevator flown over the period after t_k. Written where the run has a
+#: value: the caller's stand where it has none (Theta and xm of a law without MRAC, the
+#: elevator at the last step).
+REC_X, REC_XMEAS, REC_U, REC_D, REC_DHAT, REC_TH1, REC_TH2, REC_XM, REC_UA = 0, 3, 6, 7, 10, 13, 16, 17, 20
+REC_SIZE = 21
+
+#: A run's scratch (``w``): its 3-vectors, INDI's and the metrics' states, then (from W_FIXED)
+#: the plant's actuator, the law's model of it and the sensors, sized by their configurations
+#: (scratch_layout).
+W_X = 0                  # the truth
+W_XN = W_X + 3           # the next truth
+W_XS = W_XN + 3          # the measurement
+W_D = W_XS + 3           # the disturbance
+W_DH = W_D + 3           # the disturbance held over the last period
+W_DHAT = W_DH + 3        # the law's: the estimate,
+W_DELTA = W_DHAT + 3     # its filtered rate,
+W_DPREV = W_DELTA + 3    # its last value,
+W_Z = W_DPREV + 3        # the observer's state,
+W_UPS = W_Z + 3          # its switching term,
+W_TH1 = W_UPS + 3        # MRAC's Theta1,
+W_XM = W_TH1 + 3         # its reference model,
+W_I = W_XM + 3           # INDI's state (I_*)
+W_T = W_I + I_SIZE       # the metrics of theta (T_*)
 W_FIXED = W_T + T_SIZE
-
 
 #: What a run returns besides its records: theta's results (R_*), then the RMS of the elevator
 #: flown and of its rate (what the actuator is asked to do).
 R_RMS_U, R_RMS_RATE = TRACK_SIZE, TRACK_SIZE + 1
 RESULT_SIZE = TRACK_SIZE + 2
-#: Law kinds (the inversion the controller runs).
-AFFINE, INDI = 0, 1
-#: Where INDI takes its previous input from (hfv_control.core.laws.U_SOURCES).
-FLOWN, MODEL, COMMAND = 0, 1, 2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def scratch_layout(run, law):
+    """Where the plant's actuator (``W_FIXED``), the law's model of it and the sensors sit in the
+    scratch row of ``run`` flown with ``law``: ``(the model's start, the sensors' start, the end)``."""
+    model = W_FIXED + actuator_state_len(run[RUN_ACT:RUN_ACT + A_SIZE])
+    sensors = model + actuator_state_len(law[L_MODEL:L_MODEL + A_SIZE])
+    return model, sensors, sensors + sensor_state_len(run[RUN_SENS:RUN_SENS + N_SIZE])
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
-            kind, k, gain, h, adaptive, mcfg, use_obs, ocfg, filter_gain, b0q, model_cfg, u_source,
-            band_pct, window_s, record, xs, xms, us, ds, dh, th1, th2, xmr, ua, result, w):
+def scratch_sizes(runs, law, out):
+    """``out[n]``: the scratch row run ``runs[n]`` needs (what ``hfv_kernels.work_size`` sizes it with)."""
+    if runs.shape[1] < RUN_SIZE or law.shape[0] < L_SIZE:
+        raise ValueError("scratch_sizes: runs or law is shorter than its layout")
+    for n in range(runs.shape[0]):
+        out[n] = scratch_layout(runs[n], law)[2]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fly_one(flight, plant, run, key, law, rec, result, w):
     """One run of ``n`` plant steps (``n + 1`` control steps), the discrete scheme in order:
     the sensors, the observer's estimate, the law (and its adaptation), the law's model of the
     actuator and the observer's update with it, the plant's actuator, the truth's RK4 step.
 
-    ``acfg``/``scfg``/``key``: this run's actuator, sensors and noise key; ``model_cfg``: the
-    actuator the laws assume (the observer integrates with its output; INDI increments from it
-    with ``u_source`` MODEL). Records the truth (``xs``), the measurements (``xms``) and the rest
-    when ``record``; returns theta's metrics and the elevator activity in ``result``. ``w``: at
-    least :func:`work_size` values of scratch, the run's states (every one set here)."""
+    ``flight`` (F_*), ``plant`` (P_*), ``run`` (RUN_*), ``key`` (the run's noise key) and ``law``
+    (L_*): what is flown; the law's model of the actuator (L_MODEL) is what the observer
+    integrates with and, with INDI's source MODEL, what INDI increments from. Records a row a
+    step into ``rec`` (REC_*) when it has rows (``n + 1`` of them; none: no record); returns
+    theta's metrics and the elevator activity in ``result`` (RESULT_SIZE). ``w``: scratch of at
+    least the length :func:`scratch_layout` gives, the run's states (every one set here)."""
+    # no bounds checks below: a short array would be overrun
+    if (flight.shape[0] < F_SIZE or plant.shape[0] < P_ROWS or plant.shape[1] < 3 or run.shape[0] < RUN_SIZE
+            or law.shape[0] < L_SIZE or result.shape[0] < RESULT_SIZE):
+        raise ValueError("fly_one: flight, plant, run, law or result is shorter than its layout")
+    n = int(flight[F_N])
+    h_ns = int(flight[F_H_NS])
+    record = rec.shape[0] > 0
+    if record and (rec.shape[0] < n + 1 or rec.shape[1] < REC_SIZE):
+        raise ValueError("fly_one: the record needs n + 1 rows of REC_SIZE")
+    model_at, sensors_at, end = scratch_layout(run, law)
+    if w.shape[0] < end:
+        raise ValueError("fly_one: the scratch row is shorter than this run needs (hfv_kernels.work_size)")
+    x0, r = flight[F_X0:F_X0 + 3], flight[F_R:F_R + 3]
+    band_pct, window_s = flight[F_BAND], flight[F_WINDOW]
+    phi_t, gamma_t, a, b = plant[P_PHI:P_PHI + 3], plant[P_GAMMA:P_GAMMA + 3], plant[P_A:P_A + 3], plant[P_B]
+    dcfg, acfg, scfg = run[RUN_DIST:RUN_DIST + D_SIZE], run[RUN_ACT:RUN_ACT + A_SIZE], run[RUN_SENS:RUN_SENS + N_SIZE]
+    kind, k, gain, h = int(law[L_KIND]), law[L_GAINS:L_GAINS + G_SIZE], law[L_DGAIN], law[L_H]
+    adaptive, mcfg = law[L_MRAC] != 0.0, law[L_M:L_M + M_SIZE]
+    use_obs, ocfg = law[L_OBS] != 0.0, law[L_O:L_O + O_SIZE]
+    filter_gain, b0q = law[L_IGAIN], law[L_B0Q]
+    model_cfg, u_source = law[L_MODEL:L_MODEL + A_SIZE], int(law[L_USOURCE])
     x, xn, xm_, d, d_held = w[W_X:W_X + 3], w[W_XN:W_XN + 3], w[W_XS:W_XS + 3], w[W_D:W_D + 3], w[W_DH:W_DH + 3]
     dhat, delta, dhat_prev = w[W_DHAT:W_DHAT + 3], w[W_DELTA:W_DELTA + 3], w[W_DPREV:W_DPREV + 3]
     z, ups, theta1, xm = w[W_Z:W_Z + 3], w[W_UPS:W_UPS + 3], w[W_TH1:W_TH1 + 3], w[W_XM:W_XM + 3]
     ist, tr = w[W_I:W_I + I_SIZE], w[W_T:W_T + T_SIZE]
-    na = actuator_state_len(acfg)
-    nm = actuator_state_len(model_cfg)
-    ns = sensor_state_len(scfg)
-    if w.shape[0] < W_FIXED + na + nm + ns:  # no bounds checks below: a short row would be overrun
-        raise ValueError("fly_one: the scratch row is shorter than this run needs (hfv_kernels.work_size)")
-    ast, mst = w[W_FIXED:W_FIXED + na], w[W_FIXED + na:W_FIXED + na + nm]
-    sst = w[W_FIXED + na + nm:W_FIXED + na + nm + ns]
-    for i in range(W_FIXED + na + nm + ns):
+    ast, mst, sst = w[W_FIXED:model_at], w[model_at:sensors_at], w[sensors_at:end]
+    for i in range(end):
         w[i] = 0.0
     for i in range(3):
         x[i] = x0[i]
@@ -632,9 +720,9 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
                 xm[i] = xm_[i]
         if record and adaptive:  # Theta_k and xm_k: the values u_k is computed with
             for i in range(3):
-                th1[step, i] = theta1[i]
-                xmr[step, i] = xm[i]
-            th2[step] = theta2
+                rec[step, REC_TH1 + i] = theta1[i]
+                rec[step, REC_XM + i] = xm[i]
+            rec[step, REC_TH2] = theta2
         # step 1: the observer's estimate
         if use_obs:
             observer_estimate(ocfg, z, ups, xm_, dhat)
@@ -659,11 +747,11 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
         track(tr, t, x[2])
         if record:
             for i in range(3):
-                xs[step, i] = x[i]
-                xms[step, i] = xm_[i]
-                ds[step, i] = d[i]
-                dh[step, i] = dhat[i]
-            us[step] = u
+                rec[step, REC_X + i] = x[i]
+                rec[step, REC_XMEAS + i] = xm_[i]
+                rec[step, REC_D + i] = d[i]
+                rec[step, REC_DHAT + i] = dhat[i]
+            rec[step, REC_U] = u
         # step 3 for the plant: its actuator; step 5: the truth over the period
         if step < n:
             u_fly = actuator_step(acfg, ast, u)
@@ -671,7 +759,7 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
             rate = (u_fly - u_held) / h
             sum_rate2 += rate * rate
             if record:
-                ua[step] = u_fly
+                rec[step, REC_UA] = u_fly
             plant_step(phi_t, gamma_t, b, x, u_fly, d, xn)
             for i in range(3):
                 x[i] = xn[i]
@@ -684,27 +772,31 @@ def fly_one(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, key,
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def fly_serial(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, keys, kind, k, gain, h, adaptive, mcfg,
-               use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s, record, xs, xms, us, ds,
-               dh, th1, th2, xmr, ua, results, work):
-    """Run after run in this thread; ``work``: (1, :func:`work_size`) of scratch."""
+def fly_serial(flight, plants, runs, keys, law, recs, results, work):
+    """Run after run in this thread: run ``i`` is ``plants[i]``, ``runs[i]``, ``keys[i]``, its
+    results ``results[i]``; ``recs``: (N, n + 1, REC_SIZE) records, or (1, 0, REC_SIZE) for
+    none; ``work``: (1, :func:`hfv_kernels.work_size`) of scratch."""
+    count = runs.shape[0]
+    if plants.shape[0] < count or keys.shape[0] < count or results.shape[0] < count:
+        raise ValueError("fly_serial: plants, keys and results need a row per run")
+    record = recs.shape[1] > 0
+    if recs.shape[0] < (count if record else 1):
+        raise ValueError("fly_serial: recs needs a record per run, or one empty record")
     if work.shape[0] < 1:
         raise ValueError("fly_serial: work needs one scratch row")
-    for i in range(phi_t.shape[0]):
-        j = i if record else 0
-        fly_one(n, h_ns, x0, r, phi_t[i], gamma_t[i], a[i], b[i], dcfg[i], acfg[i], scfg[i], keys[i], kind, k,
-                gain, h, adaptive, mcfg, use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s,
-                record, xs[j], xms[j], us[j], ds[j], dh[j], th1[j], th2[j], xmr[j], ua[j], results[i], work[0])
+    for i in range(count):
+        fly_one(flight, plants[i], runs[i], keys[i], law, recs[i if record else 0], results[i], work[0])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def fly_parallel(n, h_ns, x0, r, phi_t, gamma_t, a, b, dcfg, acfg, scfg, keys, kind, k, gain, h, adaptive, mcfg,
-                 use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s, results, work):
-    """Runs over numba's threads; ``work``: (N, :func:`work_size`) of scratch, a row a run."""
-    if work.shape[0] < phi_t.shape[0]:
+def fly_parallel(flight, plants, runs, keys, law, results, work):
+    """Runs over numba's threads, as :func:`fly_serial` records none; ``work``: (N,
+    :func:`hfv_kernels.work_size`) of scratch, a row a run."""
+    count = runs.shape[0]
+    if plants.shape[0] < count or keys.shape[0] < count or results.shape[0] < count:
+        raise ValueError("fly_parallel: plants, keys and results need a row per run")
+    if work.shape[0] < count:
         raise ValueError("fly_parallel: work needs a scratch row per run")
-    empty2, empty1 = np.empty((0, 3)), np.empty(0)
-    for i in prange(phi_t.shape[0]):
-        fly_one(n, h_ns, x0, r, phi_t[i], gamma_t[i], a[i], b[i], dcfg[i], acfg[i], scfg[i], keys[i], kind, k,
-                gain, h, adaptive, mcfg, use_obs, ocfg, filter_gain, b0q, model_cfg, u_source, band_pct, window_s,
-                False, empty2, empty2, empty1, empty2, empty2, empty2, empty1, empty2, empty1, results[i], work[i])
+    none = np.empty((0, REC_SIZE))
+    for i in prange(count):
+        fly_one(flight, plants[i], runs[i], keys[i], law, none, results[i], work[i])

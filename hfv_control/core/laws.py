@@ -90,7 +90,7 @@ def actuator_model(p: Mapping[str, Any], h_ns: int) -> Actuator:
     return Actuator.from_params(p, h_ns, prefix="model." if kind == "custom" else "")
 
 
-#: indi.u_source as the kernel takes it.
+#: indi.u_source as the kernels take it (hfv_kernels.step.FLOWN, MODEL, COMMAND).
 U_SOURCES = ("flown", "model", "command")
 
 
@@ -116,21 +116,6 @@ class Law:
         self.actuator = actuator_model(p, period_ns(p["control_rate_hz"]))
         self.dhat = np.zeros((1, 3))
         self.u_model = np.zeros(1)
-
-    def kernel_args(self) -> tuple:
-        """The law as :func:`hfv_control.sim.flight.fly` takes it: kind, gains (G_SIZE,), the dhat
-        filter's gain and period, MRAC (flag, cfg), the observer (flag, cfg), INDI's filter gain
-        and B0[1]; unused parts as neutral arrays."""
-        from hfv_kernels import K
-        c = self.controller
-        indi = c.spec.inversion == "indi"
-        gains = c.command.k if indi else c.inversion.k
-        mrac = c.mrac
-        return (K.INDI if indi else K.AFFINE, gains, float(c.gain), float(c.h), mrac is not None,
-                mrac.cfg if mrac is not None else np.zeros(K.M_SIZE), self.observer is not None,
-                self.observer.cfg if self.observer is not None else np.zeros(K.O_SIZE),
-                float(c.filter_gain) if indi else 1.0, float(c.b0q) if indi else 1.0, self.actuator.cfg,
-                U_SOURCES.index(self.u_source))
 
     def reset(self, x0: np.ndarray) -> None:
         self.controller.reset(x0)

@@ -168,9 +168,9 @@ def simulate_batch(ps: Sequence[Mapping[str, Any]], *, record: str = "full", par
         progress(0, n)
     scfg, keys = sensor_cfgs(ps)
     acfg = np.stack([Actuator.from_params(q, h_ns).cfg for q in ps])
-    rec, results = flight.fly(n, h_ns, np.asarray(p["x0"], float), r, plant, disturbance_cfgs(ps), acfg, scfg, keys,
-                              law.kernel_args(), p["metrics.band_pct"], p["metrics.ess_window_s"],
-                              record=record == "full", parallel=parallel)
+    batch = flight.pack(n, h_ns, np.asarray(p["x0"], float), r, plant, disturbance_cfgs(ps), acfg, scfg, keys, law,
+                        p["metrics.band_pct"], p["metrics.ess_window_s"])
+    rec, results = flight.fly(batch, record=record == "full", parallel=parallel)
     if progress is not None:
         progress(n, n)
     t = np.arange(n + 1) * h_ns * 1e-9

@@ -84,40 +84,78 @@ def test_the_one_run_loop_sets_every_state_of_its_scratch_and_checks_its_length(
                         "sensor.noise_std": 1e-3, "elevator_bandwidth_rad_s": 60.0})
     ps = [SCHEMA.resolve(dict(o, seed=i), base=q) for i, o in enumerate(
         ({"elevator_delay_steps": 4}, {"elevator_delay_steps": 0}, {"elevator_delay_steps": 2}))]
-    got = {}
-    saved = K.fly_serial
-    K.fly_serial = lambda *a: got.setdefault("args", list(a))
-    try:
-        simulate_batch(ps, record="theta")
-    finally:
-        K.fly_serial = saved
-    args = got["args"][:36]  # without the results and the scratch
-    scfg = args[10].copy()
-    scfg[:, K.N_DELAY], scfg[:, K.N_QDELAY] = (5, 0, 1), (3, 0, 4)
-    args[10] = scfg
-    model_cfg = args[22]
-    size = K.work_size(args[9], model_cfg, scfg)
+    batch = packed(ps)
+    batch.runs[:, K.RUN_SENS + K.N_DELAY], batch.runs[:, K.RUN_SENS + K.N_QDELAY] = (5, 0, 1), (3, 0, 4)
+    size = K.work_size(batch.runs, batch.law)
+    # the longest actuator (4 periods) and the longest sensor history, that of run 0
+    assert size == step.W_FIXED + (step.S_FIFO + 4) + (step.S_FIFO + 0) + (step.N_HIST + 3 * 6 + 3 + 1)
+    none = np.empty((1, 0, K.REC_SIZE))
 
     def alone(i):
-        one = [a[i:i + 1] if 4 <= j <= 11 else a for j, a in enumerate(args)]
+        one = batch._replace(plants=batch.plants[i:i + 1], runs=batch.runs[i:i + 1], keys=batch.keys[i:i + 1])
         res = np.empty((1, K.RESULT_SIZE))
-        step.fly_serial(*one, res, np.zeros((1, K.work_size(one[9], model_cfg, one[10]))))
+        step.fly_serial(*one, none, res, np.zeros((1, K.work_size(one.runs, one.law))))
         return res[0]
     expected = np.array([alone(i) for i in range(3)])
     assert len({float(v) for v in expected[:, 5]}) == 3
     for fly in (K.fly_serial, step.fly_serial):
         for fill in (np.nan, 1e300):
             res = np.empty((3, K.RESULT_SIZE))
-            fly(*args, res, np.full((1, size), fill))
+            fly(*batch, none, res, np.full((1, size), fill))
             assert np.array_equal(res, expected, equal_nan=True), (fly, fill)
     res = np.empty((3, K.RESULT_SIZE))
-    step.fly_parallel(*args[:26], res, np.full((3, size), np.nan))
+    step.fly_parallel(*batch, res, np.full((3, size), np.nan))
     assert np.array_equal(res, expected, equal_nan=True)
     for fly in (K.fly_serial, step.fly_serial):
         with pytest.raises(ValueError, match="scratch row is shorter"):
-            fly(*args, np.empty((3, K.RESULT_SIZE)), np.zeros((1, size - 1)))
+            fly(*batch, none, np.empty((3, K.RESULT_SIZE)), np.zeros((1, size - 1)))
     with pytest.raises(ValueError, match="a scratch row per run"):
-        step.fly_parallel(*args[:26], np.empty((3, K.RESULT_SIZE)), np.zeros((2, size)))
+        step.fly_parallel(*batch, np.empty((3, K.RESULT_SIZE)), np.zeros((2, size)))
+
+
+def packed(ps):
+    """The arrays simulate_batch(ps) hands the one-run loop (hfv_control.sim.flight.Packed)."""
+    from hfv_kernels import K
+    from hfv_control.sim.flight import Packed
+    got = {}
+    saved = K.fly_serial
+    K.fly_serial = lambda *a: got.setdefault("args", a)
+    try:
+        simulate_batch(ps, record="theta")
+    finally:
+        K.fly_serial = saved
+    return Packed(*got["args"][:len(Packed._fields)])
+
+
+def test_the_loops_refuse_arrays_shorter_than_their_layouts():
+    """Nothing in a flight is bounds-checked: every packed array's length is, before it is read."""
+    from hfv_kernels import K, step
+    batch = packed([SCHEMA.resolve({"duration_s": 0.01, "seed": s}) for s in (1, 2)])
+    size = K.work_size(batch.runs, batch.law)
+    res, work, none = np.empty((2, K.RESULT_SIZE)), np.empty((1, size)), np.empty((1, 0, K.REC_SIZE))
+    short = {"flight": batch.flight[:-1], "plants": batch.plants[:, :-1], "runs": batch.runs[:, :-1],
+             "law": batch.law[:-1]}
+    for fly in (K.fly_serial, step.fly_serial):
+        for name, a in short.items():
+            with pytest.raises(ValueError, match="shorter than its layout"):
+                fly(*batch._replace(**{name: a}), none, res, work)
+        with pytest.raises(ValueError, match="a row per run"):
+            fly(*batch._replace(keys=batch.keys[:1]), none, res, work)
+        with pytest.raises(ValueError, match="a record per run"):
+            fly(*batch, np.empty((1, 2, K.REC_SIZE)), res, work)
+        steps = int(batch.flight[K.F_N]) + 1
+        with pytest.raises(ValueError, match=r"n \+ 1 rows of REC_SIZE"):
+            fly(*batch, np.empty((2, steps - 1, K.REC_SIZE)), res, work)
+        with pytest.raises(ValueError, match=r"n \+ 1 rows of REC_SIZE"):
+            fly(*batch, np.empty((2, steps, K.REC_SIZE - 1)), res, work)
+        fly(*batch, none, res, work)
+        recorded = np.empty((2, K.RESULT_SIZE))
+        fly(*batch, np.empty((2, steps, K.REC_SIZE)), recorded, work)  # the lengths they need are enough
+        assert np.array_equal(recorded, res, equal_nan=True)
+    with pytest.raises(ValueError, match="a row per run"):
+        step.fly_parallel(*batch._replace(plants=batch.plants[:1]), res, np.empty((2, size)))
+    with pytest.raises(ValueError, match="shorter than its layout"):
+        K.work_size(batch.runs[:, :-1], batch.law)
 
 
 def test_batch_rejects_runs_that_differ_in_shared_parameters():
