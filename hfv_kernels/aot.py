@@ -18,7 +18,10 @@ campaign, ``fly_parallel``: numba's AOT has no threads) or when there is no up-t
 - **Checked arguments.** AOT functions convert their arguments without checking them (a float32
   array crashes the process), so each export is wrapped in a check of its arrays' dtype and
   dimensions, and that the arrays it writes are writeable, which raises ``TypeError`` naming the
-  kernel and the argument. Layouts are declared ``A`` (any strides), so a view is read correctly.
+  kernel and the argument. Layouts are declared ``A`` (any strides), so a view is read correctly;
+  the one-run loop's float arrays are declared C-contiguous (and checked so: a view is refused,
+  not misread), since its every read of a configuration would otherwise scale a runtime stride,
+  which made the loop slower than the JIT's (the flights' packing makes them contiguous).
 - **Where.** Next to this file when that is writable (a source tree, a venv), else in
   ``$XDG_CACHE_HOME/hfv_kernels`` (``~/.cache/hfv_kernels``). ``python -m hfv_control.tools.warm``
   builds it (``make venv`` and the test session run it); without a C compiler and the Python
@@ -43,8 +46,8 @@ HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "step.py"
 
 #: Argument kinds: ``f`` float64, ``i`` int64, ``b`` bool, ``aN`` a float64 array of N dimensions
-#: that the kernel reads, ``wN`` one it writes (states, outputs), ``u1`` a 1-d uint64 array.
-#: Every export returns nothing (its results go into its ``w`` arrays).
+#: that the kernel reads, ``wN`` one it writes (states, outputs), ``u1`` a 1-d uint64 array; a
+#: trailing ``c``: C-contiguous. Every export returns nothing (its results go into its ``w`` arrays).
 EXPORTS: dict[str, str] = {
     "disturbance": "a1 f w1",
     "linear_map_batch": "a3 a3 a2 a2 w2",
@@ -64,7 +67,7 @@ EXPORTS: dict[str, str] = {
     "mrac_update_batch": "a1 w2 w1 w2 a2 a1 a1 a2",
     "indi_step_batch": "a1 f f w2 a2 a2 a2 a2 a1 a1 b w1",
     "scratch_sizes": "a2 a1 w1",
-    "fly_serial": "a1 a3 a2 u1 a1 w3 w2 w2",
+    "fly_serial": "a1c a3c a2c u1 a1c w3c w2c w2c",
 }
 
 
@@ -116,6 +119,10 @@ def module_name(fp: str) -> str:
     return f"_aot_{fp}"
 
 
+def _ndim(kind: str) -> int:
+    return int(kind[1:].rstrip("c"))
+
+
 def _numba_type(kind: str):
     from numba import types
     if kind == "f":
@@ -127,7 +134,7 @@ def _numba_type(kind: str):
     if kind == "u1":
         return types.Array(types.uint64, 1, "A")
     if kind[0] in "aw":
-        return types.Array(types.float64, int(kind[1:]), "A")
+        return types.Array(types.float64, _ndim(kind), "C" if kind.endswith("c") else "A")
     raise ValueError(f"unknown argument kind {kind!r}")
 
 
@@ -219,15 +226,16 @@ class Compiled:
 
 
 def checked(name: str, fn, kinds: str):
-    """``fn`` behind a check of its array arguments (dtype, dimensions, writeable where written)
-    and integer arguments.
+    """``fn`` behind a check of its array arguments (dtype, dimensions, writeable where written,
+    C-contiguous where declared so) and integer arguments.
 
     The check runs once a step in the nodes, so it is kept to identity tests: numpy's native
     float64 and uint64 descriptors are singletons (a byte-swapped array is refused too)."""
     import numpy as np
-    arrays = tuple((pos, np.dtype(np.uint64 if k[0] == "u" else np.float64), int(k[1:]))
+    arrays = tuple((pos, np.dtype(np.uint64 if k[0] == "u" else np.float64), _ndim(k))
                    for pos, k in enumerate(kinds.split()) if k[0] in "auw")
     written = tuple(pos for pos, k in enumerate(kinds.split()) if k[0] == "w")
+    contiguous = tuple(pos for pos, k in enumerate(kinds.split()) if k[0] in "auw" and k.endswith("c"))
     ints = tuple(pos for pos, k in enumerate(kinds.split()) if k == "i")
     nargs = len(kinds.split())
     ndarray, integer = np.ndarray, (int, np.integer)
@@ -244,6 +252,9 @@ def checked(name: str, fn, kinds: str):
         for pos in written:
             if not args[pos].flags.writeable:
                 return f"{name}(): argument {pos} is written to and must be a writeable array"
+        for pos in contiguous:
+            if not args[pos].flags.c_contiguous:
+                return f"{name}(): argument {pos} must be a C-contiguous array"
         for pos in ints:
             if not isinstance(args[pos], integer):
                 return f"{name}(): argument {pos} must be an integer, got {type(args[pos]).__name__}"

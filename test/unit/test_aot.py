@@ -85,6 +85,16 @@ def test_bad_arguments_are_refused_with_the_kernel_and_argument_named():
         sense(np.zeros(10), np.zeros((1, 5)), np.zeros(1, np.uint64), 1.5, z, np.zeros(1), z.copy(), np.zeros(1))
 
 
+def test_the_one_run_loop_refuses_a_view_it_would_misread(calls):
+    """Its float arrays are declared C-contiguous (faster to index): a strided view is refused."""
+    args = list(copy.deepcopy(calls["fly_serial"][0]))
+    runs = args[2]
+    args[2] = np.repeat(runs, 2, axis=1)[:, ::2]
+    assert np.array_equal(args[2], runs) and not args[2].flags.c_contiguous
+    with pytest.raises(TypeError, match=r"fly_serial\(\): argument 2 must be a C-contiguous array"):
+        K.compiled.functions["fly_serial"](*args)
+
+
 def test_a_view_is_read_with_its_strides():
     """Layouts are declared 'A': a strided view gives what its contiguous copy gives."""
     rng = np.random.default_rng(3)

@@ -133,8 +133,8 @@ def test_the_loops_refuse_arrays_shorter_than_their_layouts():
     batch = packed([SCHEMA.resolve({"duration_s": 0.01, "seed": s}) for s in (1, 2)])
     size = K.work_size(batch.runs, batch.law)
     res, work, none = np.empty((2, K.RESULT_SIZE)), np.empty((1, size)), np.empty((1, 0, K.REC_SIZE))
-    short = {"flight": batch.flight[:-1], "plants": batch.plants[:, :-1], "runs": batch.runs[:, :-1],
-             "law": batch.law[:-1]}
+    short = {"flight": batch.flight[:-1], "plants": np.ascontiguousarray(batch.plants[:, :-1]),
+             "runs": np.ascontiguousarray(batch.runs[:, :-1]), "law": batch.law[:-1]}
     for fly in (K.fly_serial, step.fly_serial):
         for name, a in short.items():
             with pytest.raises(ValueError, match="shorter than its layout"):
