@@ -8,12 +8,18 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+import pytest
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 
 from hfv_control.ros import runner
+from hfv_plant import topics as T
+from hfv_plant.ros import messages as M
 from hfv_plant.ros.spin import make_executor
 from hfv_plant.plant import PlantStepper, build_plant
 
-from rosutil import DiagnosticsListener, LateInjector, RecordingPlant, harsh
+from rosutil import DiagnosticsListener, LateInjector, RecordingPlant, harsh, node_loop
 
 
 def test_realtime_holds_late_inputs_and_reports_its_rate(ros_domain):
@@ -78,3 +84,42 @@ def test_realtime_holds_late_inputs_and_reports_its_rate(ros_domain):
     assert float(values["target_rate_hz"]) == rate_hz
     print(f"realtime: achieved {values['achieved_rate_hz']} Hz of {values['target_rate_hz']} Hz;"
           f" late disturbances {values.get('late_disturbance')}, late commands {values.get('late_elevator_cmd', 0)}")
+
+
+class Retuner(Node):
+    """Sets ``cascade.w_theta`` 2 -> 3 on the controller when it hears the state of ``at_ns``, as a
+    user's ``ros2 param set`` mid-flight would."""
+
+    def __init__(self, context, at_ns: int):
+        super().__init__("retuner", context=context, enable_rosout=False)
+        self.at_ns, self.sent = at_ns, False
+        self.client = AsyncParameterClient(self, "controller")
+        M.subscription(self, T.STATE, self.on_state, T.LOOP_SUB, raw=True)
+
+    def on_state(self, raw: bytes) -> None:
+        if not self.sent and T.header_stamp_ns(raw) >= self.at_ns:
+            self.sent = True
+            self.client.set_parameters([Parameter("cascade.w_theta", value=3.0)])
+
+
+def test_a_realtime_retune_flies_as_the_same_retune_in_lockstep(ros_domain):
+    """cascade.w_theta 2 -> 3 half a second into a realtime flight at 200 Hz: the controller says
+    from which step it applies it (hfv/applied), and over the 0.2 s after it the elevator equals,
+    within 0.05 deg, the lockstep loop's with the retune at that step (rosutil.node_loop, the
+    nodes' semantics without ROS). A retune once kicked the elevator to -0.62 deg here (the first
+    log message of the controller's process, tens of ms, stalled the loop: rclpy's caller look-up),
+    against -0.16 deg without one."""
+    rate = 200.0
+    p = harsh(1.5, mode="realtime", control_rate_hz=rate)
+    run = runner.run_in_process(p, timeout_s=60, quiet=True,
+                                extra_nodes=[lambda ctx: Retuner(ctx, at_ns=500_000_000)])
+    if run.report["status"] == "realtime_missed":  # said so, as it must; but no realtime flight to compare
+        pytest.skip(f"this machine did not keep 200 Hz in real time now: {run.report['reason']}")
+    assert run.report["status"] == "completed", run.report
+    (applied,) = [r for r in run.retunes if r["parameter"] == "cascade.w_theta"]
+    assert applied["node"] == "/controller" and applied["new"] == 3.0 and applied["t_s"] >= 0.5
+    k = int(round(applied["t_s"] * rate))
+    ref = node_loop(p, changes={k: {"cascade.w_theta": 3.0}})
+    window = slice(k, k + int(0.2 * rate))
+    gap = np.max(np.abs(np.degrees(run.u[window]) - np.degrees(ref["u"][window])))
+    assert gap < 0.05, gap
