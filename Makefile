@@ -11,7 +11,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 # ROS domains (docs/ros.md): the demo flies on ROS_DOMAIN_ID (42 unless you set it) and the next
 # one; the tests take a fresh domain each in 1..100 unless you set ROS_DOMAIN_ID (then all on it).
 
-.PHONY: demo test soak bench venv clean
+.PHONY: demo test test-fast soak bench venv clean
 
 venv: $(STAMP)
 
@@ -27,10 +27,19 @@ demo: export ROS_DOMAIN_ID ?= 42
 demo: $(STAMP)
 	$(BIN)/hfv-demo
 
-# pytest's exit 5 (no test collected) is a failure here, not a pass.
+# Everything (what CI runs): the tests on two workers (pytest-xdist), then the realtime ones alone,
+# since a neighbour on the other core would make them miss their rate. pytest's exit 5 (no test
+# collected) is a failure here, not a pass.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q; rc=$$?; \
-	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
+	$(BIN)/python -m hfv_control.tools.warm
+	$(BIN)/python -m pytest -q -n 2 -m "not realtime"; rc=$$?; \
+	$(BIN)/python -m pytest -q -m realtime; rc2=$$?; \
+	for r in $$rc $$rc2; do if [ $$r -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; done; \
+	[ $$rc -eq 0 ] && exit $$rc2 || exit $$rc
+
+# The pure core alone (test/unit), never importing rclpy: seconds, for a change to the maths.
+test-fast: $(STAMP)
+	HFV_TEST_TIER=fast $(BIN)/python -m pytest -q -p no:launch_testing -p no:launch_ros -p no:launch_pytest test/unit
 
 soak: $(STAMP)
 	$(BIN)/python -m pytest -q -s -m soak --run-soak

@@ -6,12 +6,16 @@ machine only), and the ROS domains the tests use:
 
 - ``ROS_DOMAIN_ID`` set by the user (``ROS_DOMAIN_ID=30 make test``): every test runs on it,
   e.g. to watch a test with ``ros2 topic echo``;
-- unset (``make test``, CI): each ROS test gets a fresh domain in 1..100, skipping any on
-  which another node already talks (a concurrent session), starting from one derived from
-  this session's pid. What one test leaves behind (a node process still exiting, a latched
-  announcement) then never reaches the next.
+- unset (``make test``, CI): each ROS test gets a fresh domain in 1..100 (under pytest-xdist,
+  in its worker's own slice of that range), skipping any on which another node already talks
+  (a concurrent session), starting from one derived from this session's pid. What one test
+  leaves behind (a node process still exiting, a latched announcement) then never reaches the
+  next.
 """
+import inspect
 import os
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -20,12 +24,55 @@ from hfv_plant.ros import environment
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # whatever the shell says: tests stay on loopback
 environment.configure()
 _USER_DOMAIN = os.environ.get("ROS_DOMAIN_ID") or None
-os.environ["ROS_DOMAIN_ID"] = _USER_DOMAIN or str(1 + os.getpid() % 100)
+#: pytest-xdist's workers (make test) share the domains out: worker i of n takes its own slice of 1..100
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+_SLICE = range(1 + _WORKER * (100 // _WORKERS), 1 + (_WORKER + 1) * (100 // _WORKERS))
+os.environ["ROS_DOMAIN_ID"] = _USER_DOMAIN or str(_SLICE[os.getpid() % len(_SLICE)])
+
+# --- tiers ------------------------------------------------------------------------------------
+#: ``make test-fast``: the pure core alone (test/unit), and rclpy never imported (a test that needs
+#: it belongs to test/integration or test/reliability).
+FAST = os.environ.get("HFV_TEST_TIER") == "fast"
+HERE = Path(__file__).resolve().parent
+#: Fixtures that make a test a ROS test (a domain of its own, rclpy), or one that runs processes.
+ROS_FIXTURES = {"ros_domain", "ros_context", "module_ros_domain", "workspace"}
+PROCESS_FIXTURES = {"workspace"}
+#: A test slower than this (s) on an idle 2-core machine is marked slow here, by name (the
+#: durations pytest prints at the end of make test say which): make test-fast leaves them out.
+SLOW = {"test_a_restarted_node_rejoins_a_realtime_run", "test_observer_killed_mid_flight_controller_falls_back"
+        "_and_the_flight_goes_on", "test_offline_demo_prints_the_core_numbers"}
+
+
+class _NoRclpy:
+    """An import hook refusing rclpy (the fast tier's promise)."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name == "rclpy" or name.startswith("rclpy."):
+            raise ImportError(f"make test-fast never imports {name}: this test belongs to test/integration")
+        return None
+
+
+if FAST:
+    sys.meta_path.insert(0, _NoRclpy())
+
+
+def pytest_ignore_collect(collection_path, config):
+    """The fast tier collects test/unit only (the other folders' modules import rclpy)."""
+    if FAST and collection_path.is_dir() and collection_path.parent == HERE and collection_path.name != "unit":
+        return True
+    if FAST and collection_path.is_file() and collection_path.parent == HERE and collection_path.suffix == ".py" \
+            and collection_path.name.startswith("test_"):
+        return True
+    return None
 
 
 def pytest_sessionstart(session):
     """The compiled kernels (the AOT build and numba's cache) before any test (and the node
-    processes tests start) needs them: a cold build costs a minute or two, once, here."""
+    processes tests start) needs them: a cold build costs a minute or two, once, here (by
+    pytest-xdist's controller, not by each worker)."""
+    if hasattr(session.config, "workerinput"):
+        return
     from hfv_control.tools.warm import build_aot, warm
     build_aot()
     warm()
@@ -44,9 +91,32 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "soak: long-running test, only with --run-soak")
+    config.addinivalue_line("markers", "ros: a ROS test (its own domain, rclpy): added from the test's fixtures")
+    config.addinivalue_line("markers", "subprocess: runs the package's executables or tools: added from the test")
+    config.addinivalue_line("markers", "slow: over ~15 s on an idle 2-core machine")
+    config.addinivalue_line("markers", "realtime: flies in real time; make test runs these alone, after the others"
+                                       " (a busy neighbour would make them miss their rate)")
+
+
+def _runs_processes(item) -> bool:
+    """The test starts processes: a fixture that does, or ``subprocess`` in its own body."""
+    if PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
+        return True
+    try:
+        return "subprocess." in inspect.getsource(item.function)
+    except (OSError, TypeError, AttributeError):
+        return False
 
 
 def pytest_collection_modifyitems(config, items):
+    for item in items:
+        names = set(getattr(item, "fixturenames", ()))
+        if names & ROS_FIXTURES:
+            item.add_marker(pytest.mark.ros)
+        if _runs_processes(item):
+            item.add_marker(pytest.mark.subprocess)
+        if getattr(item, "originalname", None) in SLOW:
+            item.add_marker(pytest.mark.slow)
     if config.getoption("--run-soak"):
         return
     skip = pytest.mark.skip(reason="soak test: run with --run-soak (make soak)")
@@ -90,13 +160,14 @@ def next_domain() -> int:
     """A fresh ROS domain (1..100) no other node talks on, or the user's ``ROS_DOMAIN_ID``."""
     if _USER_DOMAIN is not None:
         return int(_USER_DOMAIN)
-    start = _domains_used[-1] if _domains_used else _SESSION_DOMAIN - 1
-    for i in range(1, 101):
-        candidate = 1 + (start + i - 1) % 100
+    last = _domains_used[-1] if _domains_used else _SESSION_DOMAIN
+    at = _SLICE.index(last) if last in _SLICE else 0
+    for i in range(1, len(_SLICE) + 1):
+        candidate = _SLICE[(at + i) % len(_SLICE)]
         if not _domain_busy(candidate):
             _domains_used.append(candidate)
             return candidate
-    pytest.fail("no free ROS domain in 1..100 on this machine")
+    pytest.fail(f"no free ROS domain in {_SLICE.start}..{_SLICE.stop - 1} on this machine")
 
 
 @pytest.fixture(scope="module")

@@ -329,6 +329,7 @@ def test_a_late_subscriber_sees_current_data(ros_domain):
     assert first_ns >= 1000 * period_ns(p["control_rate_hz"]), first_ns  # nothing from before it subscribed
 
 
+@pytest.mark.realtime
 def test_realtime_late_inputs_are_warned_reported_and_the_flight_is_not_completed(ros_domain):
     """A disturbance 12 ms late at 5 ms steps: nearly every step flies a late one. /diagnostics
     says ERROR, and the flight, flown to its end, is not a realtime flight: ``realtime_missed``

@@ -21,6 +21,8 @@ from hfv_plant.plant import PlantStepper, build_plant
 
 from rosutil import DiagnosticsListener, LateInjector, RecordingPlant, harsh, node_loop
 
+pytestmark = pytest.mark.realtime
+
 
 def test_realtime_holds_late_inputs_and_reports_its_rate(ros_domain):
     rate_hz = 200.0  # 5 ms steps; the disturbance arrives 12 ms (2-3 steps) after its state

@@ -119,6 +119,7 @@ def test_signal_to_a_multiprocess_runner_stops_every_child_and_closes_the_bag(tm
 
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("name", [
     "controller", "observer", "disturbance_injector"])
 def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):

@@ -5,10 +5,12 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 
 from hfv_plant.ros.pacing import Pacer, configure_thread, percentiles_us
 
 PERIOD_NS = 2_000_000
+pytestmark = pytest.mark.realtime  # ticks on the wall clock: alone, after the others (make test)
 
 
 def fly(ticks: int, slow_at: int | None = None, slow_periods: int = 5):
