@@ -84,11 +84,13 @@ class ParamSpec:
         kind = "an integer" if self.type == "integer" else "a number"
         return f"{kind} {rng}" if parts else f"{kind}"
 
-    def _fail(self, value: Any, why: str = "") -> ParameterError:
+    def _fail(self, value: Any, why: str = "", *, unknown: str | None = None) -> ParameterError:
+        """``unknown``: the text not among :attr:`choices`, which gets the nearest choice."""
         why = f" ({why})" if why else ""
         return ParameterError(
             f"parameter '{self.name}' = {value!r} is invalid{why}: allowed {self.allowed()}"
-            + (f" [{self.unit}]" if self.unit else ""))
+            + (f" [{self.unit}]" if self.unit else "")
+            + ("" if unknown is None else did_you_mean(unknown, self.choices)))
 
     def _number(self, value: Any, integer: bool) -> float | int:
         if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
@@ -126,7 +128,7 @@ class ParamSpec:
             if not isinstance(value, str):
                 raise self._fail(value, "wrong type")
             if self.choices and value not in self.choices:
-                raise self._fail(value, "unknown value")
+                raise self._fail(value, "unknown value", unknown=value)
             return value
         if t in ("double_array", "string_array"):
             if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
@@ -141,8 +143,9 @@ class ParamSpec:
             if t == "string_array":
                 if not all(isinstance(v, str) for v in items):
                     raise self._fail(value, "wrong type")
-                if self.choices and any(v not in self.choices for v in items):
-                    raise self._fail(value, "unknown value")
+                outside = [v for v in items if self.choices and v not in self.choices]
+                if outside:
+                    raise self._fail(value, "unknown value", unknown=outside[0])
                 return tuple(items)
             try:
                 return tuple(self._number(v, integer=False) for v in items)

@@ -52,7 +52,8 @@ def test_replay_a_topic_the_bag_cannot_replay_is_named_with_the_bag_topics(ros_d
 def test_replay_rate_must_be_finite_and_positive(ros_domain, rate):
     r = run("hfv-replay", REFERENCE_BAG, f"--rate={rate}", timeout=60)
     assert r.returncode == 2, r.stderr
-    assert last_line(r.stderr) == f"hfv-replay: error: --rate must be a finite number > 0, got {float(rate)}"
+    assert last_line(r.stderr) == (f"hfv-replay: error: --rate must be a finite number > 0, got {float(rate)}"
+                                   " (see hfv-replay --help)")
     assert "published" not in r.stdout
 
 
@@ -62,7 +63,8 @@ def test_replay_rate_must_be_finite_and_positive(ros_domain, rate):
 def test_sim_timeout_must_be_finite_and_positive_before_any_node_starts(ros_domain, timeout):
     r = run("hfv-sim", "--ros", f"--timeout={timeout}", "--duration", "0.2", timeout=60)
     assert r.returncode == 2, r.stderr
-    assert last_line(r.stderr) == f"hfv-sim: error: --timeout must be a finite number > 0, got {float(timeout)}"
+    assert last_line(r.stderr) == (f"hfv-sim: error: --timeout must be a finite number > 0, got {float(timeout)}"
+                                   " (see hfv-sim --help)")
     assert "[plant]" not in r.stderr and r.stdout == ""  # no node ran
 
 

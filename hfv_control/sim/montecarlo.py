@@ -57,11 +57,11 @@ from typing import Any, Callable, Iterable, Iterator, Mapping
 import numpy as np
 from tqdm import tqdm
 
-from hfv_plant.schema import ParameterError, parse_assignment
+from hfv_plant.schema import ParameterError, did_you_mean, parse_assignment
 
 from hfv_kernels import K
 from hfv_control.sim.offline import ACTUATOR_KEYS
-from hfv_control.sim.scenarios import SCENARIOS, run_parameters
+from hfv_control.sim.scenarios import check_scenario, run_parameters
 from hfv_control.core.laws import LAWS
 from hfv_control.core.specs import SCHEMA
 
@@ -121,7 +121,8 @@ def parse_vary(items: Iterable[str]) -> tuple[tuple[str, ...], dict[str, tuple[f
         name, sep, rng = item.partition("=")
         name = name.strip()
         if name not in VARIATIONS:
-            raise ParameterError(f"--vary: unknown variation '{name}': allowed {', '.join(VARIATIONS)} or none")
+            raise ParameterError(f"--vary: unknown variation '{name}': allowed {', '.join(VARIATIONS)} or none"
+                                 + did_you_mean(name, VARIATIONS))
         if name in names:
             raise ParameterError(f"--vary: '{name}' is listed twice")
         names.append(name)
@@ -177,13 +178,13 @@ class Campaign:
         self.vary = tuple(self.vary)
         self.sets = tuple(self.sets)
         self.params_files = tuple(self.params_files)
-        if self.scenario not in SCENARIOS:
-            raise ParameterError(f"unknown scenario '{self.scenario}': allowed one of {', '.join(SCENARIOS)}")
+        check_scenario(self.scenario)
         if not self.laws:
             raise ParameterError("--laws: give at least one law")
         for law in self.laws:
             if law not in LAWS:
-                raise ParameterError(f"--laws: unknown law '{law}': allowed one of {', '.join(LAWS)}")
+                raise ParameterError(f"--laws: unknown law '{law}': allowed one of {', '.join(LAWS)}"
+                                     + did_you_mean(law, LAWS))
         if len(set(self.laws)) != len(self.laws):
             raise ParameterError("--laws: a law is listed twice")
         self.vary, explicit = parse_vary(self.vary)

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from hfv_plant.schema import ParameterError, load_params_file
+from hfv_plant.schema import ParameterError, did_you_mean, load_params_file
 from hfv_plant.specs import CONTROLLER_NODE_SPECS, LOOP_SPECS, PLANT_NODE_SPECS
 
 from hfv_control.core.specs import SCHEMA
@@ -40,9 +40,15 @@ def config_dir() -> Path:
     raise ParameterError("cannot find the scenario files (config/*.yaml); set HFV_CONFIG_DIR")
 
 
-def scenario_file(scenario: str) -> Path:
+def check_scenario(scenario: str) -> None:
+    """Refuse (ParameterError) a name that is not one of :data:`SCENARIOS`, with the nearest."""
     if scenario not in SCENARIOS:
-        raise ParameterError(f"unknown scenario '{scenario}': allowed one of {', '.join(SCENARIOS)}")
+        raise ParameterError(f"unknown scenario '{scenario}': allowed one of {', '.join(SCENARIOS)}"
+                             + did_you_mean(scenario, SCENARIOS))
+
+
+def scenario_file(scenario: str) -> Path:
+    check_scenario(scenario)
     return config_dir() / f"{scenario}.yaml"
 
 

@@ -5,24 +5,23 @@ prints a table (or JSON) and draws the Bode and Nyquist sheet.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from typing import Any, Sequence
 
 import numpy as np
 
-from hfv_plant.schema import ParameterError
+from hfv_plant.schema import ParameterError, did_you_mean
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.base import LAWS
 from hfv_control.io.report import fmt_num, write_json
 from hfv_control.sim import analysis
-from hfv_control.tools.common import add_scenario_arguments, console, parameters_from
+from hfv_control.tools.common import ToolParser, add_scenario_arguments, console, parameters_from
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+def build_parser() -> ToolParser:
+    ap = ToolParser(
         prog="hfv-analyze",
         description="Linear stability margins of the control laws (loop broken at the elevator; adaptation "
                     "frozen at Theta1 = 0, Theta2 = 1; observer in its boundary layer).")
@@ -232,13 +231,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
     if args.scorecard:
         if (args.scenario != "paper_ideal" or args.params_file or args.sets or args.law != "all" or args.plot
                 or args.domain != "both" or args.adaptation != "initial"):
-            print("hfv-analyze: error: --scorecard takes only --json (its scenarios, laws and domains are fixed)",
-                  file=sys.stderr)
-            return 2
+            ap.error("--scorecard takes only --json (its scenarios, laws and domains are fixed)")
         try:
             print_scorecard(json_path=args.json)
         except OSError as e:
@@ -252,7 +250,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
     notes: list[str] = []
     try:
         if args.law != "all" and args.law not in LAWS:
-            raise ParameterError(f"--law {args.law}: allowed one of {', '.join(LAWS)}, or all")
+            raise ParameterError(f"--law {args.law}: allowed one of {', '.join(LAWS)}, or all"
+                                 + did_you_mean(args.law, (*LAWS, "all")))
         for law in laws:
             p = parameters_from(args, law=law)
             theta, note = final_adaptation(p) if args.adaptation == "final" else (None, None)

@@ -9,10 +9,32 @@ import os
 import sys
 from typing import Any, Callable
 
-from hfv_plant.schema import parse_assignment, parse_value
+from hfv_plant.schema import did_you_mean, parse_assignment, parse_value
 
 from hfv_control.core.base import LAWS
 from hfv_control.sim.scenarios import SCENARIOS, run_parameters
+
+
+class ToolParser(argparse.ArgumentParser):
+    """Every tool's parser (its subcommands' too): bad input gets the one line and exit status 2
+    the README promises, ``hfv-sim: error: <what> (see hfv-sim --help)``, not argparse's usage
+    lines first (a script's log or a terminal shows the reason, ``--help`` the usage). The line
+    starts with the tool's name, the hint names the subcommand's help (``hfv-param set --help``);
+    a choice not among the allowed ones gets the nearest (did you mean ...?)."""
+
+    def error(self, message: str):
+        tool = self.prog.split()[0]  # a subcommand's prog is "<tool> <verb>"
+        self.exit(2, f"{tool}: error: {message} (see {self.prog} --help)\n")
+
+    def _check_value(self, action, value):
+        # argparse's one check of a value against choices (options and subcommands): its
+        # message, with the nearest choice to a mistyped value
+        try:
+            super()._check_value(action, value)
+        except argparse.ArgumentError as e:
+            if not isinstance(value, str):
+                raise
+            raise argparse.ArgumentError(action, e.message + did_you_mean(value, map(str, action.choices))) from None
 
 
 def console(main: Callable[..., int]) -> Callable[..., int]:
@@ -42,14 +64,14 @@ def _reader_gone(stream) -> bool:
         return False
 
 
-def require_positive(ap: argparse.ArgumentParser, option: str, value: float) -> None:
+def require_positive(ap: ToolParser, option: str, value: float) -> None:
     """Refuse (argparse's exit 2) an ``option`` value that is not a finite number above 0:
     ``nan <= 0`` is False, so a plain comparison lets nan through."""
     if not (math.isfinite(value) and value > 0):
         ap.error(f"{option} must be a finite number > 0, got {value}")
 
 
-def add_scenario_arguments(ap: argparse.ArgumentParser, *, default_scenario: str = "paper_harsh",
+def add_scenario_arguments(ap: ToolParser, *, default_scenario: str = "paper_harsh",
                            law: str | None = "--law", sets_help: str = "override one parameter; repeatable") -> None:
     """``--scenario``, ``--law`` (unless None), ``--params-file``, ``--set`` and ``--json``."""
     ap.add_argument("--scenario", default=default_scenario,

@@ -16,10 +16,11 @@ from pathlib import Path
 from typing import Sequence
 
 from hfv_plant.ros import environment, signals
+from hfv_plant.schema import did_you_mean
 
 from hfv_control.io.report import channel_table, comparison_table, fmt_num, fmt_ts
 from hfv_control.sim.scenarios import run_parameters
-from hfv_control.tools.common import console
+from hfv_control.tools.common import ToolParser, console
 from hfv_control.tools.sim import result_dict
 
 SCENARIOS = ("paper_ideal", "paper_harsh")
@@ -154,7 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="hfv-demo", description=__doc__,
+    ap = ToolParser(prog="hfv-demo", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--offline", action="store_true", help="the compiled core only: no nodes, no bags")
     ap.add_argument("--bags", default="bags", metavar="DIR", help="where the run's folder goes (default bags/)")
@@ -180,7 +181,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
     for what, names, known in (("scenario", scenarios, KNOWN), ("law", laws, KNOWN_LAWS)):
         bad = [x for x in names if x not in known]
         if bad or not names:
-            ap.error(f"--{what}s: unknown {', '.join(bad) or '(none given)'}; expected some of {', '.join(known)}")
+            ap.error(f"--{what}s: unknown {', '.join(bad) or '(none given)'}; expected some of {', '.join(known)}"
+                     + (did_you_mean(bad[0], known) if bad else ""))
     sets = {} if args.duration is None else {"duration_s": args.duration}
     try:  # every run's parameters are valid before anything flies
         for scenario in scenarios:

@@ -21,7 +21,7 @@ from hfv_control.sim.montecarlo import (ACTIVITY, BACKENDS, DEFAULT_CHUNK, DEFAU
                                         METRICS,
                                         VARIATIONS, Campaign, run_campaign)
 from hfv_control.sim.scenarios import SCENARIOS
-from hfv_control.tools.common import console
+from hfv_control.tools.common import ToolParser, console
 
 
 # -- presentation --------------------------------------------------------------
@@ -186,8 +186,8 @@ def plot(res: Mapping, path: str) -> None:
 
 # -- command line ------------------------------------------------------------
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+def build_parser() -> ToolParser:
+    ap = ToolParser(
         prog="hfv-montecarlo",
         description="Monte Carlo robustness campaign: N runs per law, vectorised over runs; theta ts, ess, ov "
                     "statistics and the worst seed of each law.",
@@ -247,8 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     if args.scheduler and args.backend != "dask":
-        print("hfv-montecarlo: error: --scheduler needs --backend dask", file=sys.stderr)
-        return 2
+        ap.error("--scheduler needs --backend dask")
     try:
         c = campaign_from_args(args)
         res = run_campaign(c, workers=args.workers, backend=args.backend, scheduler=args.scheduler,

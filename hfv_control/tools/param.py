@@ -21,7 +21,6 @@ machine (docs/ros.md).
 """
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 import time
@@ -29,7 +28,7 @@ from typing import Sequence
 
 import yaml
 
-from hfv_control.tools.common import console
+from hfv_control.tools.common import ToolParser, console
 
 VERBS = ("list", "get", "set", "describe", "dump", "load")
 TYPE_NAMES = {1: "boolean", 2: "integer", 3: "double", 4: "string", 5: "byte array", 6: "boolean array",
@@ -47,12 +46,14 @@ def absolute(name: str) -> str:
     return name if name.startswith("/") else "/" + name
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="hfv-param", description="Various param related sub-commands, as ros2 param.")
-    sub = ap.add_subparsers(dest="verb", metavar="Call `hfv-param <command> -h` for more detailed usage.")
+def build_parser() -> ToolParser:
+    ap = ToolParser(prog="hfv-param", description="Various param related sub-commands, as ros2 param.")
+    # ros2 param's sentence as the help of the commands, not their name: an error names them COMMAND
+    sub = ap.add_subparsers(dest="verb", metavar="COMMAND",
+                            help="Call `hfv-param <command> -h` for more detailed usage.")
     sub.required = True
 
-    def verb(name: str, help_: str, *, node_optional: bool = False) -> argparse.ArgumentParser:
+    def verb(name: str, help_: str, *, node_optional: bool = False) -> ToolParser:
         p = sub.add_parser(name, help=help_, description=help_)
         p.add_argument("node_name", nargs="?" if node_optional else None, help="Name of the ROS node")
         p.add_argument("--include-hidden-nodes", action="store_true", help="Consider hidden nodes as well")

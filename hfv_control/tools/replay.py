@@ -13,13 +13,13 @@ from typing import Sequence
 
 from hfv_control.io.bag import BagError
 from hfv_control.ros.player import replay
-from hfv_control.tools.common import console, require_positive
+from hfv_control.tools.common import ToolParser, console, require_positive
 from hfv_plant.ros import signals
 
 
 @console
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="hfv-replay", description=__doc__,
+    ap = ToolParser(prog="hfv-replay", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bag")
     g = ap.add_mutually_exclusive_group()

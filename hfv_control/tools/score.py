@@ -23,7 +23,7 @@ from typing import Mapping, Sequence
 from hfv_control.core.laws import LAWS
 from hfv_control.io.bag import BagError, Flight, bags_in, describe_incomplete, read_bag, score_bag
 from hfv_control.io.report import comparison_table, fmt_num, fmt_ts, render, write_json
-from hfv_control.tools.common import console
+from hfv_control.tools.common import ToolParser, console
 
 
 def flown_laws(f: Flight) -> list[str]:
@@ -133,7 +133,7 @@ def as_csv(results) -> str:
 
 @console
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="hfv-score", description=__doc__,
+    ap = ToolParser(prog="hfv-score", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bags", nargs="+", metavar="BAG", help="a bag, or a folder of bags")
     ap.add_argument("--json", metavar="FILE", help="write every bag's metrics as JSON ('-' for stdout)")

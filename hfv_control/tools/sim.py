@@ -13,15 +13,15 @@ from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.base import LAWS
-from hfv_control.tools.common import add_scenario_arguments, console, parameters_from, require_positive
+from hfv_control.tools.common import ToolParser, add_scenario_arguments, console, parameters_from, require_positive
 from hfv_control.io.report import channel_table, comparison_table, paper_row, write_json
 from hfv_control.sim.scenarios import changed_from_scenario
 
 CSV_HEADER = ("t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2", "u_applied")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+def build_parser() -> ToolParser:
+    ap = ToolParser(
         prog="hfv-sim",
         description="Fly one scenario of the hypersonic-vehicle model with one control law.",
         epilog="Parameter names for --set: docs/parameters.md (e.g. cascade.w_theta=3, observer.eps=0.02).")

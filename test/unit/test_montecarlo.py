@@ -374,10 +374,14 @@ def test_cli_json_plot_and_errors(tmp_path, capsys):
     assert res["runs"] == 3 and set(res["results"]) == {"nominal", "indi"}
     assert res["vary"] == ["delta_iy", "disturbance_phase"] and res["duration_s"] == 0.5
     assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
-    for bad in (["--vary", "wind"], ["--laws", "pid"], ["--runs", "0"], ["--scheduler", "tcp://127.0.0.1:1"],
-                ["--set", "seed=3"], ["--set", "delta_iy=7"]):
+    for bad in (["--vary", "wind"], ["--laws", "pid"], ["--runs", "0"], ["--set", "seed=3"], ["--set", "delta_iy=7"]):
         assert montecarlo.main(bad + ["--progress", "off"]) == 2
         assert "hfv-montecarlo: error:" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:  # a usage error, refused by the parser as argparse's are
+        montecarlo.main(["--scheduler", "tcp://127.0.0.1:1", "--progress", "off"])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err == ("hfv-montecarlo: error: --scheduler needs --backend dask"
+                                       " (see hfv-montecarlo --help)\n")
     with pytest.raises(ParameterError):
         Campaign(runs=2, vary=("nope",))
 
