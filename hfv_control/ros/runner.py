@@ -21,7 +21,6 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
-from tqdm import tqdm
 
 from hfv_plant import topics as T
 from hfv_plant.plant import build_plant, period_ns, step_count
@@ -30,6 +29,7 @@ from hfv_plant.ros.spin import ReadyAnnouncer, make_executor
 from hfv_plant.ros.timers import wall_timer
 
 from hfv_control.core.laws import LAWS
+from hfv_control.io.progress import progress_meter
 from hfv_control.ros.children import NodeProcesses
 from hfv_control.sim.offline import Run
 
@@ -235,8 +235,8 @@ def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float
     from rclpy.executors import ExternalShutdownException
     deadline = time.monotonic() + timeout_s
     t_first = None
-    bar = tqdm(total=round(p["duration_s"], 3), unit="s", desc="ros run", disable=not progress, mininterval=1.0,
-               delay=1.0, file=sys.stderr, bar_format="{desc}: t = {n:.2f} / {total:.2f} s {bar} {elapsed}")
+    bar = progress_meter(round(p["duration_s"], 3), label="ros run", counter="t = {n:.2f} / {total:.2f} s",
+                         show=progress, after_s=1.0)
     try:
         while not collector.complete():
             if t_first is None and collector.counts["state"]:

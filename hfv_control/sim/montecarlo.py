@@ -60,6 +60,7 @@ from tqdm import tqdm
 from hfv_plant.schema import ParameterError, did_you_mean, parse_assignment
 
 from hfv_kernels import K
+from hfv_control.io.progress import progress_meter
 from hfv_control.sim.offline import ACTUATOR_KEYS
 from hfv_control.sim.scenarios import check_scenario, run_parameters
 from hfv_control.core.laws import LAWS
@@ -454,17 +455,18 @@ def run_chunk(task: ChunkTask, *, parallel: bool = False) -> dict[str, np.ndarra
 
 def progress_bar(total: float, *, mode: str = "auto", stream=None, after_s: float = 2.0,
                  label: str = "hfv-montecarlo") -> tqdm:
-    """The campaign's progress bar on stderr (tqdm), in runs.
+    """The campaign's progress on stderr, in runs (:func:`hfv_control.io.progress.progress`:
+    a bar on a terminal, plain lines elsewhere).
 
-    ``mode``: ``auto`` draws it only on a terminal and once the campaign has run for
-    ``after_s`` (short campaigns stay quiet); ``on`` always (after ``after_s``, a line every
-    15 s when stderr is not a terminal); ``off`` never.
+    ``mode``: ``auto`` only on a terminal and once the campaign has run for ``after_s`` (short
+    campaigns stay quiet, a log is left alone); ``on`` from the start, on a terminal or not;
+    ``off`` never.
     """
     stream = sys.stderr if stream is None else stream
     tty = bool(getattr(stream, "isatty", lambda: False)())
-    return tqdm(total=total, desc=label, unit="run", file=stream, delay=after_s,
-                disable=mode == "off" or (mode == "auto" and not tty),
-                mininterval=0.1 if tty else 15.0, dynamic_ncols=tty)
+    return progress_meter(total, label=label, counter="{n_fmt}/{total_fmt} runs", stream=stream,
+                          show=mode == "on" or (mode == "auto" and tty),
+                          after_s=after_s if mode == "auto" else 0.0)
 
 
 # -- execution ---------------------------------------------------------------

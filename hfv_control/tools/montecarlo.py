@@ -224,7 +224,8 @@ def build_parser() -> ToolParser:
     ap.add_argument("--plot", metavar="FILE.png", help="box plots of theta ts, ess, ov per law")
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
     ap.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
-                    help="progress bar on stderr (auto: on a terminal, for campaigns longer than 2 s)")
+                    help="progress on stderr: a bar on a terminal, a line every 10 s elsewhere (auto: only on a"
+                         " terminal, for campaigns longer than 2 s; on: from the start, also into a file or pipe)")
     return ap
 
 

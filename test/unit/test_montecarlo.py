@@ -414,13 +414,21 @@ class FakeTTY(io.StringIO):
 
 
 def test_progress_bar():
-    """tqdm in runs: drawn on a terminal (auto), never for off, not on a pipe (auto)."""
+    """In runs: a bar on a terminal (auto), lines from the start into a pipe (on), nothing into a
+    pipe for auto, nothing at all for off."""
     s = FakeTTY()
     bar = progress_bar(10, mode="auto", stream=s, after_s=0.0)
     bar.update(5)
     bar.update(5)
     bar.close()
-    assert "10/10" in s.getvalue() and "100%" in s.getvalue()
+    assert "| 10/10 runs [" in s.getvalue() and "100%|" in s.getvalue()
+    piped = io.StringIO()
+    bar = progress_bar(10, mode="on", stream=piped)
+    bar.update(10)
+    bar.close()
+    assert [line.split(",")[0] for line in piped.getvalue().splitlines()] == [
+        "hfv-montecarlo: 0/10 runs (0 %)", "hfv-montecarlo: 10/10 runs (100 %)"]
+    assert "\r" not in piped.getvalue()
     quiet = io.StringIO()
     bar = progress_bar(10, mode="auto", stream=quiet, after_s=0.0)  # not a terminal: nothing
     bar.update(10)
