@@ -288,3 +288,20 @@ def test_a_closed_pipe_ends_the_tool_quietly():
     p.stdout.close()
     _, err = p.communicate(timeout=120)
     assert p.returncode == 1 and err == "", err
+
+
+def test_the_ov_columns_of_ours_and_the_papers_rows_have_one_format():
+    """2 decimals, and 2 significant digits where 2 decimals would show 0.00..0.09: the paper's
+    18.18 (once 18.2 beside a 30.56), 0.005, 0.03 and 0.001 as it gives them, ours alike."""
+    from hfv_control.io.report import comparison_table, fmt_ov
+    from hfv_control.tools.sim import result_dict
+    results = [result_dict(simulate(run_parameters(s, law=law)))
+               for s, law in (("paper_harsh", "nominal"), ("paper_harsh", "adaptive"), ("paper_harsh", "hybrid"),
+                              ("paper_ideal", "hybrid"))]
+    rows = comparison_table(results).splitlines()[2:]
+    assert [row.split()[-2:] for row in rows if "paper" in row.split()] == [
+        ["30.56", "18.18"], ["13.89", "0.005"], ["7.50", "0.03"], ["3.96", "0.001"]]
+    assert [row.split()[-2:] for row in rows if "ours" in row.split()] == [
+        ["22.75", "22.75"], ["21.22", "21.22"], ["0.98", "0.98"], ["0.00", "0.00"]]
+    assert [fmt_ov(v) for v in (0.0456, 0.0949, 0.0996, 0.1, 5e-05, 4.78e16, None)] == [
+        "0.046", "0.095", "0.10", "0.10", "5e-05", "4.78e+16", "-"]

@@ -71,10 +71,22 @@ def fmt_num(v, spec: str) -> str:
     return format(v, ".3g" if spec.endswith("f") and abs(v) >= 1e6 else spec)
 
 
+def fmt_ov(v) -> str:
+    """An overshoot cell (%), ours and the paper's alike (one rule, so that a column compares
+    digit for digit): 2 decimals, as the paper's Tables 3 and 4 give most of theirs (30.56,
+    18.18, 7.50); a value that 2 decimals would show as 0.00..0.09 gets 2 significant digits
+    instead (an exponent below 1e-4, as the ess cells), so that the paper's 0.005, 0.03 and 0.001
+    read as it gives them (not 0.01, 0.03, 0.00) and ours keep as many; 0 is 0.00. From 1e6 on
+    (a departed flight) 3 significant digits, as :func:`fmt_num` gives."""
+    if v is not None and v != 0 and round(abs(v), 2) < 0.1:
+        return format(v, ".2g")
+    return fmt_num(v, ".2f")
+
+
 def channel_table(result: Mapping) -> str:
     """One run: a row per channel."""
     rows = [[name, fmt_ts(m), fmt_num(m["ess"], ".3e"),
-             fmt_num(m["ov_pct"], ".2f") + (" %" if m["ov_pct"] is not None else "")]
+             fmt_ov(m["ov_pct"]) + (" %" if m["ov_pct"] is not None else "")]
             for name, m in result["channels"].items()]
     return render(["channel", "ts", "ess (rad)", "ov"], rows)
 
@@ -88,14 +100,14 @@ def _summary_cells(s: Mapping, channels: Mapping | None = None) -> list[str]:
         ts_max = ("diverged" if diverged(s) else
                   "not settled" if not s["all_settled"] else f"{s['ts_max_s']:.2f}")
     return [ts_max, fmt_num(s["ts_min_s"], ".2f"), fmt_num(s["ess_max"], ".1e"), fmt_num(s["ess_min"], ".1e"),
-            fmt_num(s["ov_max_pct"], ".2f"), fmt_num(s["ov_min_pct"], ".2f")]
+            fmt_ov(s["ov_max_pct"]), fmt_ov(s["ov_min_pct"])]
 
 
 def _paper_cells(row: Mapping | None) -> list[str]:
     if row is None:
         return ["-"] * 6
     return [f"{row['ts_max_s']:.2f}", f"{row['ts_min_s']:.2f}", f"{row['ess_max']:.1e}", f"{row['ess_min']:.1e}",
-            f"{row['ov_max_pct']:.2f}", f"{row['ov_min_pct']:.3g}"]
+            fmt_ov(row["ov_max_pct"]), fmt_ov(row["ov_min_pct"])]
 
 
 HEADERS = ["ts,max s", "ts,min s", "ess,max", "ess,min", "ov,max %", "ov,min %"]
