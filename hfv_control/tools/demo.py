@@ -156,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(argv: Sequence[str] | None = None) -> int:
     ap = ToolParser(prog="hfv-demo", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                    formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--offline", action="store_true", help="the compiled core only: no nodes, no bags")
     ap.add_argument("--bags", default="bags", metavar="DIR", help="where the run's folder goes (default bags/)")
     ap.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))

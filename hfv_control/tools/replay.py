@@ -11,6 +11,8 @@ import argparse
 import sys
 from typing import Sequence
 
+from rclpy.utilities import remove_ros_args
+
 from hfv_control.io.bag import BagError
 from hfv_control.ros.player import replay
 from hfv_control.tools.common import ToolParser, console, require_positive
@@ -20,13 +22,15 @@ from hfv_plant.ros import signals
 @console
 def main(argv: Sequence[str] | None = None) -> int:
     ap = ToolParser(prog="hfv-replay", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                    formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bag")
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     g.add_argument("--as-fast-as-possible", action="store_true")
     ap.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
-    args, _ros = ap.parse_known_args(argv)
+    # what `ros2 run ... --ros-args ...` appends is rcl's, not an option to refuse (the player
+    # takes none); anything else unknown is refused, not ignored (`--rates 2` would replay at 1x)
+    args = ap.parse_args(remove_ros_args(list(sys.argv[1:] if argv is None else argv)))
     require_positive(ap, "--rate", args.rate)
     saved = signals.install()
     timing: dict = {}

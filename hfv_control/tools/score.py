@@ -134,7 +134,7 @@ def as_csv(results) -> str:
 @console
 def main(argv: Sequence[str] | None = None) -> int:
     ap = ToolParser(prog="hfv-score", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                    formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bags", nargs="+", metavar="BAG", help="a bag, or a folder of bags")
     ap.add_argument("--json", metavar="FILE", help="write every bag's metrics as JSON ('-' for stdout)")
     ap.add_argument("--format", choices=("table", "markdown", "csv"), default="table")
