@@ -455,7 +455,7 @@ def run_chunk(task: ChunkTask, *, parallel: bool = False) -> dict[str, np.ndarra
 
 def progress_bar(total: float, *, mode: str = "auto", stream=None, after_s: float = 2.0,
                  label: str = "hfv-montecarlo") -> tqdm:
-    """The campaign's progress on stderr, in runs (:func:`hfv_control.io.progress.progress`:
+    """The campaign's progress on stderr, in runs (:func:`hfv_control.io.progress.progress_meter`:
     a bar on a terminal, plain lines elsewhere).
 
     ``mode``: ``auto`` only on a terminal and once the campaign has run for ``after_s`` (short
