@@ -57,11 +57,12 @@ from typing import Any, Callable, Iterable, Iterator, Mapping
 import numpy as np
 from tqdm import tqdm
 
-from hfv_plant.schema import ParameterError, parse_assignment
+from hfv_plant.schema import ParameterError, did_you_mean, parse_assignment
 
 from hfv_kernels import K
+from hfv_control.io.progress import progress_meter
 from hfv_control.sim.offline import ACTUATOR_KEYS
-from hfv_control.sim.scenarios import SCENARIOS, run_parameters
+from hfv_control.sim.scenarios import check_scenario, run_parameters
 from hfv_control.core.laws import LAWS
 from hfv_control.core.specs import SCHEMA
 
@@ -121,7 +122,8 @@ def parse_vary(items: Iterable[str]) -> tuple[tuple[str, ...], dict[str, tuple[f
         name, sep, rng = item.partition("=")
         name = name.strip()
         if name not in VARIATIONS:
-            raise ParameterError(f"--vary: unknown variation '{name}': allowed {', '.join(VARIATIONS)} or none")
+            raise ParameterError(f"--vary: unknown variation '{name}': allowed {', '.join(VARIATIONS)} or none"
+                                 + did_you_mean(name, VARIATIONS))
         if name in names:
             raise ParameterError(f"--vary: '{name}' is listed twice")
         names.append(name)
@@ -177,13 +179,13 @@ class Campaign:
         self.vary = tuple(self.vary)
         self.sets = tuple(self.sets)
         self.params_files = tuple(self.params_files)
-        if self.scenario not in SCENARIOS:
-            raise ParameterError(f"unknown scenario '{self.scenario}': allowed one of {', '.join(SCENARIOS)}")
+        check_scenario(self.scenario)
         if not self.laws:
             raise ParameterError("--laws: give at least one law")
         for law in self.laws:
             if law not in LAWS:
-                raise ParameterError(f"--laws: unknown law '{law}': allowed one of {', '.join(LAWS)}")
+                raise ParameterError(f"--laws: unknown law '{law}': allowed one of {', '.join(LAWS)}"
+                                     + did_you_mean(law, LAWS))
         if len(set(self.laws)) != len(self.laws):
             raise ParameterError("--laws: a law is listed twice")
         self.vary, explicit = parse_vary(self.vary)
@@ -453,17 +455,18 @@ def run_chunk(task: ChunkTask, *, parallel: bool = False) -> dict[str, np.ndarra
 
 def progress_bar(total: float, *, mode: str = "auto", stream=None, after_s: float = 2.0,
                  label: str = "hfv-montecarlo") -> tqdm:
-    """The campaign's progress bar on stderr (tqdm), in runs.
+    """The campaign's progress on stderr, in runs (:func:`hfv_control.io.progress.progress_meter`:
+    a bar on a terminal, plain lines elsewhere).
 
-    ``mode``: ``auto`` draws it only on a terminal and once the campaign has run for
-    ``after_s`` (short campaigns stay quiet); ``on`` always (after ``after_s``, a line every
-    15 s when stderr is not a terminal); ``off`` never.
+    ``mode``: ``auto`` only on a terminal and once the campaign has run for ``after_s`` (short
+    campaigns stay quiet, a log is left alone); ``on`` from the start, on a terminal or not;
+    ``off`` never.
     """
     stream = sys.stderr if stream is None else stream
     tty = bool(getattr(stream, "isatty", lambda: False)())
-    return tqdm(total=total, desc=label, unit="run", file=stream, delay=after_s,
-                disable=mode == "off" or (mode == "auto" and not tty),
-                mininterval=0.1 if tty else 15.0, dynamic_ncols=tty)
+    return progress_meter(total, label=label, counter="{n_fmt}/{total_fmt} runs", stream=stream,
+                          show=mode == "on" or (mode == "auto" and tty),
+                          after_s=after_s if mode == "auto" else 0.0)
 
 
 # -- execution ---------------------------------------------------------------

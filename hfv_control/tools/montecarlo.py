@@ -21,7 +21,7 @@ from hfv_control.sim.montecarlo import (ACTIVITY, BACKENDS, DEFAULT_CHUNK, DEFAU
                                         METRICS,
                                         VARIATIONS, Campaign, run_campaign)
 from hfv_control.sim.scenarios import SCENARIOS
-from hfv_control.tools.common import console
+from hfv_control.tools.common import ToolParser, console
 
 
 # -- presentation --------------------------------------------------------------
@@ -186,8 +186,8 @@ def plot(res: Mapping, path: str) -> None:
 
 # -- command line ------------------------------------------------------------
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+def build_parser() -> ToolParser:
+    ap = ToolParser(
         prog="hfv-montecarlo",
         description="Monte Carlo robustness campaign: N runs per law, vectorised over runs; theta ts, ess, ov "
                     "statistics and the worst seed of each law.",
@@ -224,7 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--plot", metavar="FILE.png", help="box plots of theta ts, ess, ov per law")
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
     ap.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
-                    help="progress bar on stderr (auto: on a terminal, for campaigns longer than 2 s)")
+                    help="progress on stderr: a bar on a terminal, a line every 10 s elsewhere (auto: only on a"
+                         " terminal, for campaigns longer than 2 s; on: from the start, also into a file or pipe)")
     return ap
 
 
@@ -247,8 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     if args.scheduler and args.backend != "dask":
-        print("hfv-montecarlo: error: --scheduler needs --backend dask", file=sys.stderr)
-        return 2
+        ap.error("--scheduler needs --backend dask")
     try:
         c = campaign_from_args(args)
         res = run_campaign(c, workers=args.workers, backend=args.backend, scheduler=args.scheduler,

@@ -412,10 +412,14 @@ def test_cli_json_plot_and_errors(tmp_path, capsys):
     assert res["runs"] == 3 and set(res["results"]) == {"nominal", "indi"}
     assert res["vary"] == ["delta_iy", "disturbance_phase"] and res["duration_s"] == 0.5
     assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
-    for bad in (["--vary", "wind"], ["--laws", "pid"], ["--runs", "0"], ["--scheduler", "tcp://127.0.0.1:1"],
-                ["--set", "seed=3"], ["--set", "delta_iy=7"]):
+    for bad in (["--vary", "wind"], ["--laws", "pid"], ["--runs", "0"], ["--set", "seed=3"], ["--set", "delta_iy=7"]):
         assert montecarlo.main(bad + ["--progress", "off"]) == 2
         assert "hfv-montecarlo: error:" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:  # a usage error, refused by the parser as argparse's are
+        montecarlo.main(["--scheduler", "tcp://127.0.0.1:1", "--progress", "off"])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err == ("hfv-montecarlo: error: --scheduler needs --backend dask"
+                                       " (see hfv-montecarlo --help)\n")
     with pytest.raises(ParameterError):
         Campaign(runs=2, vary=("nope",))
 
@@ -448,13 +452,21 @@ class FakeTTY(io.StringIO):
 
 
 def test_progress_bar():
-    """tqdm in runs: drawn on a terminal (auto), never for off, not on a pipe (auto)."""
+    """In runs: a bar on a terminal (auto), lines from the start into a pipe (on), nothing into a
+    pipe for auto, nothing at all for off."""
     s = FakeTTY()
     bar = progress_bar(10, mode="auto", stream=s, after_s=0.0)
     bar.update(5)
     bar.update(5)
     bar.close()
-    assert "10/10" in s.getvalue() and "100%" in s.getvalue()
+    assert "| 10/10 runs [" in s.getvalue() and "100%|" in s.getvalue()
+    piped = io.StringIO()
+    bar = progress_bar(10, mode="on", stream=piped)
+    bar.update(10)
+    bar.close()
+    assert [line.split(",")[0] for line in piped.getvalue().splitlines()] == [
+        "hfv-montecarlo: 0/10 runs (0 %)", "hfv-montecarlo: 10/10 runs (100 %)"]
+    assert "\r" not in piped.getvalue()
     quiet = io.StringIO()
     bar = progress_bar(10, mode="auto", stream=quiet, after_s=0.0)  # not a terminal: nothing
     bar.update(10)
