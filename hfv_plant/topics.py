@@ -225,7 +225,17 @@ def decode_joint_state(b: bytes) -> tuple[int, tuple[float, ...]]:
         for names, at, fmt in known:
             if b.startswith(names, 4 + r):
                 return ns, struct.unpack_from(fmt, b, at)
-    start = r
+    counted, at, npos = _positions(b, r)
+    if type(b) is bytes and len(known) < 8:  # padding is not specified: bound what odd writers add
+        _JOINT_LAYOUTS.setdefault(r, []).append((bytes(b[4 + r:4 + counted]), at, f"<{npos}d"))
+    return ns, struct.unpack_from(f"<{npos}d", b, at)
+
+
+def _positions(b: bytes, r: int) -> tuple[int, int, int]:
+    """Where a JointState's positions are, its names starting at offset ``r`` (after the header,
+    aligned): ``(the offset just after the position count, the offset of the first position in
+    ``b``, how many)``; offsets relative to the data after the encapsulation header but the
+    second, which is absolute."""
     (names,) = struct.unpack_from("<I", b, 4 + r)
     r += 4
     for _ in range(names):
@@ -235,10 +245,7 @@ def decode_joint_state(b: bytes) -> tuple[int, tuple[float, ...]]:
     r = _align(r, 4)
     (npos,) = struct.unpack_from("<I", b, 4 + r)
     counted = r + 4
-    r = _align(counted, 8) if npos else counted
-    if type(b) is bytes and len(known) < 8:  # padding is not specified: bound what odd writers add
-        _JOINT_LAYOUTS.setdefault(start, []).append((bytes(b[4 + start:4 + counted]), 4 + r, f"<{npos}d"))
-    return ns, struct.unpack_from(f"<{npos}d", b, 4 + r)
+    return counted, 4 + (_align(counted, 8) if npos else counted), npos
 
 
 def _values_at(b: bytes, type_name: str) -> tuple[int, int] | None:
@@ -249,17 +256,8 @@ def _values_at(b: bytes, type_name: str) -> tuple[int, int] | None:
     ns, r = _cdr_header(b)
     if type_name == VECTOR3_STAMPED:
         return 4 + _align(r, 8), 3
-    r = _align(r, 4)
-    (names,) = struct.unpack_from("<I", b, 4 + r)
-    r += 4
-    for _ in range(names):
-        r = _align(r, 4)
-        (slen,) = struct.unpack_from("<I", b, 4 + r)
-        r += 4 + slen
-    r = _align(r, 4)
-    (npos,) = struct.unpack_from("<I", b, 4 + r)
-    r += 4
-    return 4 + (_align(r, 8) if npos else r), npos
+    _, at, npos = _positions(b, _align(r, 4))
+    return at, npos
 
 
 def decode_many(messages: list, type_name: str) -> tuple[np.ndarray, list[tuple[float, ...]] | np.ndarray]:

@@ -16,7 +16,7 @@ from hfv_control.ros.controller_node import ControllerNode
 from hfv_control.ros.observer_node import ObserverNode
 from hfv_control.ros.recorder_node import Recorder
 
-from argument_cases import CASES  # noqa: E402 (test/integration is on the path)
+from argument_cases import CASES, write_files  # test/argument_cases.py
 
 NODES = [ControllerNode, ObserverNode, Recorder]
 OWN = {"use_sim_time", "start_type_description_service"}
@@ -41,7 +41,7 @@ def _rcl_view(args, name, domain):
 @pytest.mark.parametrize("args, name", CASES)
 def test_the_arguments_are_read_as_rcl_reads_them(ros_domain, tmp_path, args, name):
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
-    from argument_cases import write_files
+
     write_files(tmp_path)
     fqn, rcl = _rcl_view(args, name, ros_domain)
     ros = arguments.parse(["--ros-args", *args])

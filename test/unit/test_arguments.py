@@ -7,26 +7,12 @@ import math
 
 import pytest
 
+from argument_cases import FILES  # test/argument_cases.py: shared with the test held against rcl
 from hfv_plant.ros import arguments as A
 from hfv_plant.schema import ParameterError, load_params_file
 
 #: launch_ros writes a list parameter as a tuple, which PyYAML's safe loader refuses.
-LAUNCH_FILE = """\
-/**:
-  ros__parameters:
-    law: hybrid
-    lockstep:
-      wait_for: !!python/tuple
-      - controller
-      - recorder
-veh1:
-  controller:
-    ros__parameters:
-      cascade.w_theta: 3
-/*/controller:
-  ros__parameters:
-    theta_c_deg: 4.0
-"""
+LAUNCH_FILE = FILES["launch.yaml"]
 
 
 @pytest.mark.parametrize("text, value", [
@@ -51,12 +37,11 @@ def test_launch_ros_tuples_and_node_sections(tmp_path):
     f = tmp_path / "launch_params.yaml"
     f.write_text(LAUNCH_FILE)
     ros = A.parse(["--ros-args", "--params-file", str(f)])
-    assert ros.overrides("/plant") == {"law": "hybrid", "lockstep.wait_for": ["controller", "recorder"]}
-    assert ros.overrides("/veh1/controller") == {"law": "hybrid", "lockstep.wait_for": ["controller", "recorder"],
-                                                 "cascade.w_theta": 3, "theta_c_deg": 4.0}
-    assert ros.overrides("/veh2/controller")["theta_c_deg"] == 4.0 and "cascade.w_theta" not in ros.overrides(
-        "/veh2/controller")
-    assert "theta_c_deg" not in ros.overrides("/controller")  # '/*' is one token, not none
+    wildcard = {"law": "hybrid", "a": 5, "lockstep.wait_for": ["controller", "recorder"]}
+    assert ros.overrides("/plant") == wildcard
+    assert ros.overrides("/veh1/controller") == {**wildcard, "b": 1.5, "c": "x"}
+    assert ros.overrides("/veh2/controller") == {**wildcard, "c": "x"}  # '/*': one token
+    assert ros.overrides("/controller") == {**wildcard, "d": [1, 2]}  # '/*' is one token, not none
 
 
 def test_a_node_prefixed_rule_is_for_that_name_in_the_root_namespace_only():
@@ -102,7 +87,7 @@ def test_the_tools_read_parameter_files_the_same_way(tmp_path):
     f = tmp_path / "launch_params.yaml"
     f.write_text(LAUNCH_FILE)
     assert load_params_file(str(f))["lockstep.wait_for"] == ["controller", "recorder"]
-    assert load_params_file(str(f), node_names=["plant"]) == {"law": "hybrid",
+    assert load_params_file(str(f), node_names=["plant"]) == {"law": "hybrid", "a": 5,
                                                               "lockstep.wait_for": ["controller", "recorder"]}
     f.write_text("/**:\n  ros__parameters:\n    law: [hybrid\n")
     with pytest.raises(ParameterError, match="not valid YAML at the end, after line 3"):
