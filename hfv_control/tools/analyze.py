@@ -221,7 +221,7 @@ def print_scorecard(out=None, *, json_path: str | None = None, markdown: bool = 
     return card
 
 
-@console
+@console("hfv-analyze")
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(argv)

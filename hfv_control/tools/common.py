@@ -3,9 +3,11 @@ same tables the code uses (the scenarios, the laws, the schema), and how they be
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import math
 import os
+import re
 import sys
 from typing import Any, Callable
 
@@ -24,33 +26,65 @@ class ToolParser(argparse.ArgumentParser):
 
     def error(self, message: str):
         tool = self.prog.split()[0]  # a subcommand's prog is "<tool> <verb>"
+        bad = _INVALID_CHOICE.search(message)  # argparse's message for a value not among the choices
+        if bad is not None:
+            message += did_you_mean(bad["value"], re.findall(r"'([^']*)'", bad["choices"]))
         self.exit(2, f"{tool}: error: {message} (see {self.prog} --help)\n")
 
-    def _check_value(self, action, value):
-        # argparse's one check of a value against choices (options and subcommands): its
-        # message, with the nearest choice to a mistyped value
-        try:
-            super()._check_value(action, value)
-        except argparse.ArgumentError as e:
-            if not isinstance(value, str):
-                raise
-            raise argparse.ArgumentError(action, e.message + did_you_mean(value, map(str, action.choices))) from None
+
+_INVALID_CHOICE = re.compile(r"invalid choice: '(?P<value>[^']*)' \(choose from (?P<choices>.*)\)")
 
 
-def console(main: Callable[..., int]) -> Callable[..., int]:
-    """A tool's ``main``: its output cut short by a closed pipe (``hfv-sim ... | head -1``) ends
-    it quietly with status 1, as a Unix tool ends, after its own clean-up (a bag closed) has run,
-    instead of a BrokenPipeError traceback."""
-    @functools.wraps(main)
-    def run(*args, **kwargs) -> int:
-        try:
-            return main(*args, **kwargs)
-        except BrokenPipeError:
-            if not _reader_gone(sys.stdout):
-                raise  # another pipe than stdout: a fault to report
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's last flush too
-            return 1
-    return run
+class ToolError(Exception):
+    """A tool's refusal or failure, said in one line (``<tool>: error: <message>``) by
+    :func:`console`, which then exits with ``status`` (2: bad input; 1: a run that failed)."""
+
+    def __init__(self, message: str, status: int = 2):
+        super().__init__(message)
+        self.status = status
+
+
+class Interrupted(Exception):
+    """Ctrl-C (or SIGTERM) with something to say of what is left (``<tool>: interrupted: ...``)."""
+
+
+@contextlib.contextmanager
+def writes():
+    """Writing a tool's outputs (JSON, CSV, a figure): a file it cannot write is a ToolError naming
+    it, exit 2."""
+    try:
+        yield
+    except OSError as e:
+        raise ToolError(f"cannot write {e.filename}: {e.strerror}") from None
+
+
+def console(prog: str) -> Callable[[Callable[..., int]], Callable[..., int]]:
+    """A tool's ``main``, ending as every tool of the package ends: a :class:`ToolError` in one line
+    with its status; Ctrl-C (KeyboardInterrupt, or :class:`Interrupted` with a note) as
+    ``<tool>: interrupted`` and status 130; its output cut short by a closed pipe (``hfv-sim ... |
+    head -1``) quietly with status 1, as a Unix tool ends, after its own clean-up (a bag closed)
+    has run, instead of a BrokenPipeError traceback."""
+    def wrap(main: Callable[..., int]) -> Callable[..., int]:
+        @functools.wraps(main)
+        def run(*args, **kwargs) -> int:
+            try:
+                return main(*args, **kwargs)
+            except ToolError as e:
+                print(f"{prog}: error: {e}", file=sys.stderr)
+                return e.status
+            except Interrupted as e:
+                print(f"\n{prog}: interrupted: {e}", file=sys.stderr)
+                return 130
+            except KeyboardInterrupt:
+                print(f"\n{prog}: interrupted", file=sys.stderr)
+                return 130
+            except BrokenPipeError:
+                if not _reader_gone(sys.stdout):
+                    raise  # another pipe than stdout: a fault to report
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's last flush too
+                return 1
+        return run
+    return wrap
 
 
 def _reader_gone(stream) -> bool:

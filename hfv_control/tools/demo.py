@@ -20,7 +20,7 @@ from hfv_plant.schema import did_you_mean
 
 from hfv_control.io.report import channel_table, comparison_table, fmt_num, fmt_ts
 from hfv_control.sim.scenarios import run_parameters
-from hfv_control.tools.common import ToolParser, console
+from hfv_control.tools.common import Interrupted, ToolParser, console
 from hfv_control.tools.sim import result_dict
 
 SCENARIOS = ("paper_ideal", "paper_harsh")
@@ -145,13 +145,9 @@ def _line(i: int, total: int, scenario: str, law: str, res: dict, seconds: float
             f"  ov {fmt_num(th['ov_pct'], '.2f')} %   ({seconds:.1f} s)")
 
 
-@console
+@console("hfv-demo")
 def main(argv: Sequence[str] | None = None) -> int:
-    try:
-        return _main(argv)
-    except KeyboardInterrupt:  # offline flights or the scorecard: nothing recorded is left open
-        print("\nhfv-demo: interrupted", file=sys.stderr)
-        return 130
+    return _main(argv)  # interrupted in offline flights or the scorecard: nothing recorded is left open
 
 
 def _main(argv: Sequence[str] | None = None) -> int:
@@ -209,9 +205,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
         try:
             _through_nodes(tasks, args.jobs, by_index)
         except KeyboardInterrupt:
-            print(f"\nhfv-demo: interrupted: {len(by_index)} of {total} runs done; every bag"
-                  f" so far is closed and readable in {out_dir}/", file=sys.stderr)
-            return 130
+            raise Interrupted(f"{len(by_index)} of {total} runs done; every bag so far is closed and readable in"
+                              f" {out_dir}/") from None
     results = [by_index[i] for i in range(total)]
     print()
     print("Table 3 (paper_harsh) and Table 4 (paper_ideal, hybrid): ours beside the paper's.")

@@ -16,12 +16,12 @@ from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.laws import LAWS
-from hfv_control.io.report import DIVERGED_RAD, diverged, fmt_num, fmt_ts, render, write_json
+from hfv_control.io.report import DIVERGED_RAD, fmt_num, fmt_ts, render, write_json
 from hfv_control.sim.montecarlo import (ACTIVITY, BACKENDS, DEFAULT_CHUNK, DEFAULT_LAWS, DEFAULT_VARY, METRIC_LABELS,
                                         METRICS,
                                         VARIATIONS, Campaign, run_campaign)
 from hfv_control.sim.scenarios import SCENARIOS
-from hfv_control.tools.common import ToolParser, console
+from hfv_control.tools.common import Interrupted, ToolError, ToolParser, console, writes
 
 
 # -- presentation --------------------------------------------------------------
@@ -243,7 +243,7 @@ def campaign_from_args(args: argparse.Namespace) -> Campaign:
                     chunk_size=args.chunk_size)
 
 
-@console
+@console("hfv-montecarlo")
 def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -254,20 +254,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         res = run_campaign(c, workers=args.workers, backend=args.backend, scheduler=args.scheduler,
                            progress=args.progress, per_run=args.per_run)
     except (ParameterError, LawError) as e:
-        print(f"hfv-montecarlo: error: {e}", file=sys.stderr)
-        return 2
+        raise ToolError(str(e)) from None
     except KeyboardInterrupt:
-        print("\nhfv-montecarlo: interrupted: no result (a campaign is reported whole or not at all)",
-              file=sys.stderr)
-        return 130
-    try:
+        raise Interrupted("no result (a campaign is reported whole or not at all)") from None
+    with writes():
         if args.json:
             write_json(res, args.json, indent=1)
         if args.plot:
             plot(res, args.plot)
-    except OSError as e:
-        print(f"hfv-montecarlo: error: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
-        return 2
     if args.json != "-":
         print_report(res, markdown=args.markdown)
     return 0

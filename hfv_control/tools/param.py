@@ -270,7 +270,7 @@ def do_load(c: Client, args) -> int:
     return report(results, list(values), one=False)
 
 
-@console
+@console("hfv-param")
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     c = Client()
@@ -278,10 +278,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return {"list": do_list, "get": do_get, "set": do_set, "describe": do_describe, "dump": do_dump,
                 "load": do_load}[args.verb](c, args)
     except ParamError as e:
-        print(str(e), file=sys.stderr)
+        print(str(e), file=sys.stderr)  # as ros2 param says it (no "hfv-param: error:")
         return 1
-    except KeyboardInterrupt:
-        return 130
     finally:
         c.close()
 

@@ -15,11 +15,11 @@ from rclpy.utilities import remove_ros_args
 
 from hfv_control.io.bag import BagError
 from hfv_control.ros.player import replay
-from hfv_control.tools.common import ToolParser, console, require_positive
+from hfv_control.tools.common import Interrupted, ToolError, ToolParser, console, require_positive
 from hfv_plant.ros import signals
 
 
-@console
+@console("hfv-replay")
 def main(argv: Sequence[str] | None = None) -> int:
     ap = ToolParser(prog="hfv-replay", description=__doc__,
                     formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -38,13 +38,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         n = replay(args.bag, rate=None if args.as_fast_as_possible else args.rate, topics=args.topics,
                    timing=timing)
     except BagError as e:
-        print(f"hfv-replay: error: {e}", file=sys.stderr)
-        return 2
+        raise ToolError(str(e)) from None
     finally:
         signals.restore(saved)
     if signals.stop_requested():
-        print(f"hfv-replay: interrupted after {n} messages", file=sys.stderr)
-        return 130
+        raise Interrupted(f"after {n} messages")
     print(f"hfv-replay: published {n} messages from {args.bag}")
     rec, wall = timing.get("recorded_s", 0.0), timing.get("wall_s", 0.0)
     if not args.as_fast_as_possible and wall > 0 and rec > 0 and rec / wall < 0.9 * args.rate:

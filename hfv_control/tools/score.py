@@ -131,7 +131,7 @@ def as_csv(results) -> str:
     return buf.getvalue()
 
 
-@console
+@console("hfv-score")
 def main(argv: Sequence[str] | None = None) -> int:
     ap = ToolParser(prog="hfv-score", description=__doc__,
                     formatter_class=argparse.RawDescriptionHelpFormatter)

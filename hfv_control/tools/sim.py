@@ -13,7 +13,8 @@ from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.base import LAWS
-from hfv_control.tools.common import ToolParser, add_scenario_arguments, console, parameters_from, require_positive
+from hfv_control.tools.common import (Interrupted, ToolError, ToolParser, add_scenario_arguments, console,
+                                      parameters_from, require_positive, writes)
 from hfv_control.io.report import channel_table, comparison_table, paper_row, write_json
 from hfv_control.sim.scenarios import changed_from_scenario
 
@@ -105,7 +106,7 @@ def print_report(res: dict, out=None) -> None:
         print("(the paper has no row for this scenario and law)", file=out)
 
 
-@console
+@console("hfv-sim")
 def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -126,12 +127,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             try:
                 run = go(params, timeout_s=args.timeout, progress=True, bag=args.bag, storage=args.storage)
             except runner.RunInterrupted as e:
-                print(f"hfv-sim: {e}" + (f"; the bag {args.bag} is closed and readable up to there (scored as"
-                                         " incomplete)" if args.bag else ""), file=sys.stderr)
-                return 130
+                raise Interrupted(str(e).removeprefix("interrupted ") + (
+                    f"; the bag {args.bag} is closed and readable up to there (scored as incomplete)"
+                    if args.bag else "")) from None
             except (runner.RunError, BagError, ChildError) as e:
-                print(f"hfv-sim: error: {e}", file=sys.stderr)
-                return 1
+                raise ToolError(str(e), status=1) from None
             finally:
                 signals.restore(saved)
             if run.report and "realtime" in run.report:
@@ -142,29 +142,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             signals.interrupt_on_sigterm()
             run = simulate(params)
     except (ParameterError, LawError) as e:
-        print(f"hfv-sim: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("hfv-sim: interrupted", file=sys.stderr)
-        return 130
+        raise ToolError(str(e)) from None
     res = result_dict(run)
     status = (getattr(run, "report", None) or {}).get("status", "completed")
     if status != "completed":  # flown to its end, but not a result (a realtime flight that missed its rate)
         withhold(res, status, run.report.get("reason", ""))
-    try:
+    with writes():
         if args.csv:
             write_csv(args.csv, run)
         if args.plot:
             write_plot(args.plot, run)
         if args.json:
             write_json(res, args.json)
-    except OSError as e:
-        print(f"hfv-sim: error: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
-        return 2
     if status != "completed":
-        print(f"hfv-sim: error: {res['status']}: {res['reason']} (no metrics: they would describe another"
-              f" flight than the one asked for)", file=sys.stderr)
-        return 1
+        raise ToolError(f"{res['status']}: {res['reason']} (no metrics: they would describe another flight than the"
+                        " one asked for)", status=1)
     if args.json != "-":
         print_report(res)
     return 0
