@@ -63,6 +63,14 @@ class Actuator:
         self.state[:, kernels.S_PREV] = self.state[:, kernels.S_POS] = at
         self.state[:, kernels.S_FIFO:] = at
 
+    def takes_over(self, old: "Actuator | None") -> "Actuator":
+        """This actuator (a retune's) carrying on from ``old``'s delay line and servo when their
+        shapes allow: a retune must not restart the servo from rest, nor drop the commands in
+        flight. Returns itself."""
+        if old is not None and old.state.shape == self.state.shape:
+            self.state = old.state
+        return self
+
     def fly(self, u: np.ndarray) -> np.ndarray:
         """The elevator flown over this period for the commands ``u`` (N,): one step of the
         whole actuator (its state advances)."""

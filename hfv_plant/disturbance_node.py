@@ -7,7 +7,7 @@ from hfv_plant.disturbance import DISTURBANCE_SPECS, disturbance_from_params
 from hfv_plant import topics as T
 from hfv_plant.ros import messages as M
 from hfv_plant.ros.params import ParamNode
-from hfv_plant.ros.spin import ReadyAnnouncer, run_node, warm_in_background
+from hfv_plant.ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
 from hfv_plant.specs import LOOP_SPECS
 
 SPECS = DISTURBANCE_SPECS + LOOP_SPECS
@@ -35,10 +35,8 @@ class DisturbanceInjector(ParamNode):
 
     def on_state(self, raw: bytes) -> None:
         ns, _ = T.decode_vector3_stamped(raw)
-        if not self.joined and ns > 0 and not self.warmed.is_set():
-            return  # joining a flight in progress: from a state after the kernels are loaded, not a backlog
-        if not self.joined and ns > 0:  # started or restarted mid-flight: d(t) needs no history
-            self.get_logger().warning(f"joining a run in progress at t = {ns * 1e-9:.6f} s")
+        if arrival(self, ns, self.joined, self.warmed) == "backlog":  # d(t) needs no history to join
+            return
         self.joined = True
         self.take_effect(ns)
         self.pub.send(ns, self.profile(ns * 1e-9))

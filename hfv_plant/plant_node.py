@@ -332,10 +332,7 @@ class PlantNode(ParamNode):
         self.stepper = PlantStepper(self.model, p)
         self.h_ns = period_ns(p["control_rate_hz"])
         self.n_steps = step_count(p)
-        actuator = Actuator.from_params(p, self.h_ns)
-        if getattr(self, "actuator", None) is not None:  # a retune keeps the servo's and the delay line's state
-            actuator.state = self.actuator.state if actuator.state.shape == self.actuator.state.shape else actuator.state
-        self.actuator = actuator
+        self.actuator = Actuator.from_params(p, self.h_ns).takes_over(getattr(self, "actuator", None))
         sensors = Sensors(p)
         if getattr(self, "sensors", None) is not None and sensors.state.shape == self.sensors.state.shape:
             sensors.state = self.sensors.state  # new noise or bias from the next step, the history kept

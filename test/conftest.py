@@ -23,12 +23,16 @@ from hfv_plant.ros import environment
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # whatever the shell says: tests stay on loopback
 environment.configure()
-_USER_DOMAIN = os.environ.get("ROS_DOMAIN_ID") or None
+#: The user's ROS_DOMAIN_ID, if any: not one this session set for itself (pytest-xdist's workers
+#: inherit the controller's environment, HFV_TEST_DOMAIN says it was the session's)
+_USER_DOMAIN = None if os.environ.get("HFV_TEST_DOMAIN") else (os.environ.get("ROS_DOMAIN_ID") or None)
 #: pytest-xdist's workers (make test) share the domains out: worker i of n takes its own slice of 1..100
 _WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
 _SLICE = range(1 + _WORKER * (100 // _WORKERS), 1 + (_WORKER + 1) * (100 // _WORKERS))
 os.environ["ROS_DOMAIN_ID"] = _USER_DOMAIN or str(_SLICE[os.getpid() % len(_SLICE)])
+if _USER_DOMAIN is None:
+    os.environ["HFV_TEST_DOMAIN"] = "1"
 
 # --- tiers ------------------------------------------------------------------------------------
 #: ``make test-fast``: the pure core alone (test/unit), and rclpy never imported (a test that needs

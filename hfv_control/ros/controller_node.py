@@ -21,7 +21,7 @@ from hfv_plant import topics as T
 from hfv_plant.ros import messages as M
 from hfv_plant.ros.diagnostics import ERROR
 from hfv_plant.ros.params import ParamNode
-from hfv_plant.ros.spin import ReadyAnnouncer, run_node, warm_in_background
+from hfv_plant.ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
 from hfv_plant.ros.timers import wall_timer
 from hfv_plant.specs import ACTUATOR_SPECS, CONTROLLER_NODE_SPECS, LOOP_SPECS, RATE_SPECS
 
@@ -244,10 +244,7 @@ class ControllerNode(ParamNode):
 
     def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
         self.pending = make_controller(self.p, *nominal_model(self.p))
-        model = actuator_model(self.p, self.h_ns)
-        if model.state.shape == self.model.state.shape:  # the model's delay line and servo run on
-            model.state = self.model.state
-        self.model = model
+        self.model = actuator_model(self.p, self.h_ns).takes_over(self.model)
         if any(n in changed for n in COMMAND_PARAMETERS):
             self.r = reference_from_params(self.p)
         if old["law"] != self.p["law"]:
@@ -289,15 +286,11 @@ class ControllerNode(ParamNode):
 
     def on_state(self, raw: bytes) -> None:
         ns, v = T.decode_vector3_stamped(raw)
-        finite = all(map(math.isfinite, v))
-        if self.start_ns is None and ns > 0 and not self.warmed.is_set():
-            return  # joining a flight in progress: from a state after the kernels are loaded, not a backlog
-        if (ns == 0 or self.start_ns is None) and finite:
-            # A new run, or (started or restarted mid-flight) joining one in progress:
-            # the law starts afresh from this state (MRAC reference model xm = x).
-            if ns > 0:
-                self.get_logger().warning(f"joining a run in progress at t = {ns * 1e-9:.6f} s:"
-                                          " the law starts afresh from this state")
+        what = arrival(self, ns, self.start_ns is not None, self.warmed, finite=all(map(math.isfinite, v)),
+                       afresh="the law starts afresh from this state")  # MRAC's reference model xm = x
+        if what == "backlog":
+            return
+        if what == "start":
             self.start_ns = self.k_ns = ns
             self.awaiting_plant = ns > 0
             if self.estimate_ns > ns:  # from an earlier run: not an estimate of this one

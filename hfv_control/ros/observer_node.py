@@ -19,7 +19,7 @@ from hfv_plant.plant import period_ns
 from hfv_plant import topics as T
 from hfv_plant.ros import messages as M
 from hfv_plant.ros.params import ParamNode
-from hfv_plant.ros.spin import ReadyAnnouncer, run_node, warm_in_background
+from hfv_plant.ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
 from hfv_plant.ros.timers import wall_timer
 from hfv_plant.specs import ACTUATOR_SPECS, LOOP_SPECS, RATE_SPECS
 
@@ -235,11 +235,7 @@ class ObserverNode(ParamNode):
     def build(self, p: Mapping[str, Any]):
         """The observer of ``p``; the law's actuator model too, keeping the running one's delay line
         and servo state when its shape allows (a retune must not restart the model from rest)."""
-        actuator = actuator_model(p, period_ns(p["control_rate_hz"]))
-        old = getattr(self, "actuator", None)
-        if old is not None and old.state.shape == actuator.state.shape:
-            actuator.state = old.state
-        self.actuator = actuator
+        self.actuator = actuator_model(p, period_ns(p["control_rate_hz"])).takes_over(getattr(self, "actuator", None))
         return observer_from_params(p, *nominal_model(p))
 
     def check_params(self, p: Mapping[str, Any]) -> None:
@@ -267,14 +263,12 @@ class ObserverNode(ParamNode):
     # -- inputs ------------------------------------------------------------------------------
     def on_state(self, raw: bytes) -> None:
         ns, v = T.decode_vector3_stamped(raw)
-        if self.start_ns is None and ns > 0 and not self.warmed.is_set():
-            return  # joining a flight in progress: from a state after the kernels are loaded, not a backlog
         x = np.array([v])
-        if (ns == 0 or self.start_ns is None) and np.all(np.isfinite(x)):
-            # A new run, or (started or restarted mid-flight) joining one in progress.
-            if ns > 0:
-                self.get_logger().warning(f"joining a run in progress at t = {ns * 1e-9:.6f} s:"
-                                          " the observer starts afresh from this state")
+        what = arrival(self, ns, self.start_ns is not None, self.warmed, finite=bool(np.all(np.isfinite(x))),
+                       afresh="the observer starts afresh from this state")
+        if what == "backlog":
+            return
+        if what == "start":
             self.swap_pending()
             self.obs.reset(x)
             self.x_cur = x

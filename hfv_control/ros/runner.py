@@ -28,7 +28,7 @@ from hfv_plant.ros import environment, messages as M, signals
 from hfv_plant.ros.spin import ReadyAnnouncer, make_executor
 from hfv_plant.ros.timers import wall_timer
 
-from hfv_control.core.laws import LAWS
+from hfv_control.core.laws import LAWS, reference_from_params
 from hfv_control.io.progress import progress_meter
 from hfv_control.ros.children import NodeProcesses
 from hfv_control.sim.offline import Run
@@ -178,7 +178,7 @@ def _result(p: Mapping[str, Any], c: Collector) -> Run:
     n = c.n
     t = np.arange(n) * c.h_ns * 1e-9
     dhat = c.dhat if LAWS[p["law"]].observer else np.zeros((n, 3))
-    r = np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
+    r = reference_from_params(p)
     u_applied = np.full(n, np.nan)  # flown over [t_k, t_k+1]: reported with the outputs at t_k+1
     u_applied[:-1] = c.y[1:, APPLIED]
     truth = np.where(np.isnan(c.x_true), c.x, c.x_true)  # hfv/state is the truth while the sensors are ideal

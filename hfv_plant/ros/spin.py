@@ -12,7 +12,7 @@ import os
 import sys
 import threading
 import time
-from typing import Any, Callable, Sequence
+from typing import Callable, Sequence
 
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -60,6 +60,23 @@ def warm_in_background(node: Node, warm: Callable[[], None]) -> threading.Event:
             done.set()
     threading.Thread(target=run, name=f"{node.get_name()}-warm", daemon=True).start()
     return done
+
+
+def arrival(node: Node, ns: int, joined: bool, warmed: threading.Event, *, finite: bool = True,
+            afresh: str = "") -> str:
+    """What a loop node makes of a state stamped ``ns`` (``joined``: it has joined this flight):
+    ``"backlog"`` before it has joined while its kernels still load (a state queued from before,
+    not one to join at: it joins at a later one); ``"start"`` for a new run (``ns`` 0) or, a
+    finite state, to join a run in progress (said in a warning, with ``afresh``: what starts over);
+    else ``"on"``."""
+    if not joined and ns > 0 and not warmed.is_set():
+        return "backlog"
+    if (ns == 0 or not joined) and finite:
+        if ns > 0:
+            node.get_logger().warning(f"joining a run in progress at t = {ns * 1e-9:.6f} s"
+                                      + (f": {afresh}" if afresh else ""))
+        return "start"
+    return "on"
 
 
 def warm_logging() -> None:
