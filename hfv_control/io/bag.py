@@ -9,18 +9,32 @@ is the bag's custom metadata, key :data:`RUN_KEY`, in ``metadata.yaml``; live re
 recorded ``/parameter_events``; the plant's end-of-flight report is the recorded ``hfv/done``.
 So a bag alone says how it was made, whether the flight reached its planned end, and
 whether it was retuned on the way.
+
+A bag cut short (the recorder killed, a full disk, a copy cut off) is read up to its last whole
+record: an MCAP's with the mcap library's non-seeking reader, where rosbags refuses it (it
+needs the summary and footer at the end), and the flight read is incomplete
+(:attr:`Flight.damage`); :func:`salvage` writes a whole bag of it. A sqlite3 storage cut short
+is refused: rosbags opens none with pages missing.
 """
 from __future__ import annotations
 
 import json
+import shutil
+import struct
+from collections import Counter
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, BinaryIO, Callable, Iterable, Iterator, Mapping, NamedTuple, Sequence
 
 import numpy as np
 import yaml
+from mcap import records as mcap_records
+from mcap.opcode import Opcode
+from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_typestore
 
 from hfv_plant import metrics
@@ -30,6 +44,8 @@ from hfv_control.sim.scenarios import changed_from_scenario
 
 #: The custom-metadata key of the run description.
 RUN_KEY = "hfv_control.run"
+#: The custom-metadata key of a salvaged bag's origin (:func:`salvage`).
+SALVAGE_KEY = "hfv_control.salvaged"
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 #: What rosbag2 on the machine the bags are for would write in ``ros_distro``.
 ROS_DISTRO = "jazzy"
@@ -79,6 +95,7 @@ class BagWriter:
         self.namespace = namespace
         self.writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
         self.connections: dict[str, Any] = {}
+        self.copied: dict[tuple[str, str], Any] = {}
         self.count = 0
 
     def __enter__(self) -> "BagWriter":
@@ -101,9 +118,22 @@ class BagWriter:
         self.writer.write(self.connections[topic.name], ns, bytes(data))
         self.count += 1
 
+    def copy(self, topic: Recorded, ns: int, data: bytes | memoryview) -> None:
+        """Write a message as another bag recorded it: its topic's name, type and offered QoS."""
+        key = (topic.topic, topic.msgtype)
+        if key not in self.copied:
+            self.copied[key] = self.writer.add_connection(topic.topic, topic.msgtype, typestore=typestore(),
+                                                          offered_qos_profiles=list(topic.qos))
+        self.writer.write(self.copied[key], ns, bytes(data))
+        self.count += 1
+
     def set_run(self, description: Mapping[str, Any]) -> None:
         """The run description (JSON) as the bag's custom metadata."""
         self.writer.set_custom_data(RUN_KEY, json.dumps(description, sort_keys=True))
+
+    def set_custom(self, key: str, text: str) -> None:
+        """One entry of the bag's custom metadata, as another bag had it."""
+        self.writer.set_custom_data(key, text)
 
     def close(self) -> None:
         self.writer.close()
@@ -137,6 +167,8 @@ class Flight:
     done: dict | None
     commands: list = field(default_factory=list)  # [(ns, (alpha_c, q_c, theta_c))] the controller tracked
     retunes: list = field(default_factory=list)  # [{t_s, node, parameter, old, new}]
+    damage: str | None = None  # where the reading of a storage cut short stopped (None: whole)
+    salvaged: dict | None = None  # what the bag was salvaged from (SALVAGE_KEY)
 
     @property
     def parameters(self) -> dict:
@@ -155,16 +187,19 @@ class Flight:
         return out
 
     def completeness(self) -> dict:
-        """``complete`` (the plant reported the flight completed and every planned step is in),
-        ``ends_at_s``, ``planned_duration_s``, the ``gaps`` and the plant's ``status``."""
+        """``complete`` (the storage is whole, the plant reported the flight completed and every
+        planned step is in), ``ends_at_s``, ``planned_duration_s``, the ``gaps``, the plant's
+        ``status`` and the storage's ``damage`` (None when whole)."""
         last = len(self.t) - 1
         planned = self.planned_steps
         status = None if self.done is None else self.done.get("status")
         gaps = [{"from_s": k * self.h_ns * 1e-9, "steps": n} for k, n in self.gaps()]
-        complete = status == "completed" and planned is not None and last >= planned and not gaps
+        complete = (status == "completed" and planned is not None and last >= planned and not gaps
+                    and self.damage is None)
         return {"complete": complete, "status": status, "reason": (self.done or {}).get("reason", ""),
                 "ends_at_s": last * self.h_ns * 1e-9,
-                "planned_duration_s": None if planned is None else planned * self.h_ns * 1e-9, "gaps": gaps}
+                "planned_duration_s": None if planned is None else planned * self.h_ns * 1e-9, "gaps": gaps,
+                "damage": self.damage}
 
     def reference(self) -> np.ndarray:
         """The command scored against: the last one the controller tracked (``hfv/command``),
@@ -178,13 +213,21 @@ class Flight:
             raise BagError("the bag says nothing of the command (no hfv/command, no command parameters)") from None
 
 
-def _run_description(path: Path) -> dict:
-    """The run description from ``metadata.yaml``'s ``custom_data`` (rosbag2's own format)."""
+def _metadata(path: Path) -> dict | None:
+    """``metadata.yaml``'s ``rosbag2_bagfile_information`` (None when the bag has none)."""
+    if not (path / "metadata.yaml").is_file():
+        return None
     try:
-        meta = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
-        custom = meta["rosbag2_bagfile_information"].get("custom_data") or {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        meta = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError):
         raise BagError(f"{path}: metadata.yaml is not rosbag2 metadata") from None
+    if not isinstance(meta, dict):
+        raise BagError(f"{path}: metadata.yaml is not rosbag2 metadata")
+    return meta
+
+
+def _run_description(path: Path, custom: Mapping[str, str] | None) -> dict:
+    """The run description from ``metadata.yaml``'s ``custom_data`` (rosbag2's own format)."""
     text = custom.get(RUN_KEY) if isinstance(custom, dict) else None
     if text is None:
         raise BagError(f"{path}: no run description ({RUN_KEY} in metadata.yaml): the flight's parameters are"
@@ -198,6 +241,270 @@ def _run_description(path: Path) -> dict:
     return info
 
 
+class Recorded(NamedTuple):
+    """A topic as a bag records it; ``counted``: the messages metadata.yaml counts on it (None
+    without metadata.yaml)."""
+
+    topic: str
+    msgtype: str
+    qos: tuple[Qos, ...]
+    counted: int | None
+
+
+@dataclass
+class Storage:
+    """A bag's storage open for reading (:func:`open_storage`).
+
+    ``damage`` is None when the storage is whole; else it says where the reading stopped
+    (``truncated: 812 bytes after the last whole record``), and :meth:`messages` gives every
+    whole message before that. ``custom`` is metadata.yaml's ``custom_data`` (None without
+    metadata.yaml: the run description is lost)."""
+
+    path: Path
+    kind: str  # a key of STORAGES
+    topics: list[Recorded]
+    custom: dict | None
+    damage: str | None
+    _read: Callable[[], Iterable[tuple[Recorded, int, bytes]]] = field(repr=False)
+
+    def messages(self) -> Iterator[tuple[Recorded, int, bytes]]:
+        """``(topic, log time ns, serialized bytes)`` of every message read, in log-time order.
+
+        Raises (once all are read) BagError when metadata.yaml counts other messages than the
+        storage holds: its own storage whole holds as many on every topic; cut short, no more."""
+        read: Counter = Counter()
+        for topic, stamp, raw in self._read():
+            read[topic.topic, topic.msgtype] += 1
+            yield topic, stamp, raw
+        for t in self.topics:
+            n = read[t.topic, t.msgtype]
+            if t.counted is not None and (n != t.counted if self.damage is None else n > t.counted):
+                raise BagError(f"{self.path}: metadata.yaml counts {t.counted} messages on {t.topic}, the storage"
+                               f" holds {n}: {_FOREIGN}")
+
+
+_FOREIGN = ("the metadata is not this storage's; put back the metadata.yaml recorded with it (`ros2 bag reindex`"
+            " would rebuild one without the run description, which scoring needs)")
+
+
+def _bag_dir(path: str | Path) -> Path:
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such file or directory")
+    if not path.is_dir():
+        raise BagError(f"{path}: not a rosbag2 directory (a bag is a directory with a metadata.yaml)")
+    return path
+
+
+def _storage_files(path: Path) -> list[Path]:
+    return sorted(f for f in path.iterdir() if f.suffix in (".mcap", ".db3") and f.is_file())
+
+
+def _no_metadata(path: Path) -> BagError:
+    """What a bag directory without metadata.yaml is (a recorder killed before it closed the bag)."""
+    files = _storage_files(path)
+    if not files:
+        return BagError(f"{path}: not a rosbag2 directory (no metadata.yaml, no .mcap or .db3 file)")
+    lost = (f"{path}: no metadata.yaml (a recorder killed before it closed the bag leaves none), so no run"
+            " description: the flight's parameters are unknown and it cannot be scored")
+    if len(files) == 1 and files[0].suffix == ".mcap":
+        return BagError(f"{lost}; `hfv-score --salvage {path} OUT` still writes what its MCAP holds into a whole"
+                        " bag, without them")
+    if any(f.suffix == ".db3" for f in files):
+        return BagError(f"{lost}, nor salvaged: rosbags opens a sqlite3 storage only with its metadata.yaml (and"
+                        " a recorder killed before it closed a sqlite3 bag has committed no message to it)")
+    return BagError(f"{lost} ({len(files)} storage files)")
+
+
+@contextmanager
+def open_storage(path: str | Path) -> Iterator[Storage]:
+    """The bag at ``path`` open for reading: with rosbags when it can read the storage; an MCAP
+    it cannot (cut short: a crash, a full disk, a copy cut off; or without metadata.yaml) with
+    the mcap library's non-seeking reader, up to the last whole record.
+
+    Raises:
+        BagError: not a bag, no storage to read, a sqlite3 storage cut short, metadata of
+        another storage.
+    """
+    path = _bag_dir(path)
+    meta = _metadata(path)
+    if meta is None:
+        files = _storage_files(path)
+        if len(files) != 1 or files[0].suffix != ".mcap":
+            raise _no_metadata(path)
+        yield _read_mcap_storage(path, files[0], None, None)
+        return
+    kind = meta.get("storage_identifier")
+    files = [path / Path(str(f)).name for f in meta.get("relative_file_paths") or []]
+    if kind == "sqlite3" and len(files) == 1 and files[0].is_file() and (cut := _sqlite_cut(files[0])):
+        # sqlite would read the missing bytes as zeros (or refuse the database whole)
+        raise BagError(f"{path}: the sqlite3 storage is cut short ({cut}): rosbags opens no sqlite3 database"
+                       " with pages missing, so nothing of it can be read or salvaged")
+    with ExitStack() as stack:
+        try:
+            reader = stack.enter_context(Reader(path))
+        except Exception as e:  # noqa: BLE001 - rosbags raises many types for damaged files
+            refused = f"{type(e).__name__}: {e}"
+            if not (kind == "mcap" and len(files) == 1 and files[0].is_file() and files[0].stat().st_size):
+                raise BagError(f"{path}: unreadable bag ({refused})") from None
+            storage = _read_mcap_storage(path, files[0], meta, refused)
+        else:
+            topics = {c.id: Recorded(c.topic, c.msgtype, tuple(c.ext.offered_qos_profiles), c.msgcount)
+                      for c in reader.connections}
+
+            def read() -> Iterator[tuple[Recorded, int, bytes]]:
+                for conn, stamp, raw in reader.messages():
+                    yield topics[conn.id], stamp, raw
+
+            storage = Storage(path, kind, list(topics.values()), meta.get("custom_data"), None, read)
+        yield storage
+
+
+def _sqlite_cut(file: Path) -> str | None:
+    """How much of a sqlite3 database its file lacks, from the page count of its header (None:
+    none, or no valid header to tell)."""
+    with open(file, "rb") as f:
+        head = f.read(100)
+    if len(head) < 100 or not head.startswith(b"SQLite format 3\0") or head[24:28] != head[92:96]:
+        return None  # the page count is valid only when its change counter matches (sqlite's rule)
+    page = struct.unpack(">H", head[16:18])[0]
+    size, expected = file.stat().st_size, (65536 if page == 1 else page) * struct.unpack(">I", head[28:32])[0]
+    return f"{expected - size} of its {expected} bytes missing" if size < expected else None
+
+
+class _Unreadable(Exception):
+    """Not one whole MCAP record, and not because the file is cut short (its first record's error)."""
+
+
+class _Cut(Exception):
+    """The file ends inside the record being read."""
+
+
+class _WholeReads:
+    """An MCAP file as the mcap stream reader reads it, each read all or nothing: the reader
+    takes a short read for the whole field (a chunk cut short would parse as a shorter chunk,
+    its last message as a shorter message: invented)."""
+
+    def __init__(self, f: BinaryIO, size: int):
+        self.f, self.size, self.pos = f, size, 0
+
+    def read(self, n: int) -> bytes:
+        if self.pos + n > self.size:
+            raise _Cut
+        data = self.f.read(n)
+        if len(data) < n:
+            raise _Cut
+        self.pos += n
+        return data
+
+
+def _read_mcap(file: Path) -> tuple[dict, dict, list, str | None]:
+    """Every whole record of an MCAP file, read in order by the mcap library's non-seeking
+    reader until a record is cut short or cannot be read: the schemas, channels and messages
+    read, and why it stopped (None: the file is whole, to its footer and closing magic)."""
+    size = file.stat().st_size
+    schemas: dict[int, mcap_records.Schema] = {}
+    channels: dict[int, mcap_records.Channel] = {}
+    messages: list[mcap_records.Message] = []
+
+    def take(records: Iterable) -> None:
+        for r in records:
+            if isinstance(r, mcap_records.Message):
+                messages.append(r)
+            elif isinstance(r, mcap_records.Channel):
+                channels[r.id] = r
+            elif isinstance(r, mcap_records.Schema):
+                schemas[r.id] = r
+
+    with open(file, "rb") as f:
+        src = _WholeReads(f, size)
+        end = 0  # where the last whole record ends
+        try:
+            # no size limit: _WholeReads refuses a read past the end before reading it, so a record
+            # longer than what is left is a cut, whatever its length says
+            for rec in StreamReader(src, emit_chunks=True, validate_crcs=True, record_size_limit=None).records:
+                take(breakup_chunk(rec, validate_crc=True) if isinstance(rec, mcap_records.Chunk) else (rec,))
+                end = src.pos
+            return schemas, channels, messages, None
+        except _Cut:
+            f.seek(end)
+            records, end = _cut_chunk(f.read(), end)
+            take(records)
+            if end == 0:
+                why = f"truncated: {size} bytes, not one whole record"
+            elif end == size:
+                why = "truncated: no footer after the last whole record"
+            else:
+                why = f"truncated: {size - end} bytes after the last whole record"
+        except Exception as e:  # noqa: BLE001 - the mcap reader raises many types for damaged records
+            if end == 0:
+                raise _Unreadable(f"{type(e).__name__}: {e}") from None
+            why = (f"damaged: the record at byte {end} is unreadable ({type(e).__name__}: {e}): {size - end} bytes"
+                   " after the last whole record not read")
+    return schemas, channels, messages, why
+
+
+def _cut_chunk(data: bytes, start: int) -> tuple[list, int]:
+    """The whole records at the start of an uncompressed chunk record cut short (``data``: from
+    its opcode at byte ``start`` to the end of the file), and where the last of them ends in
+    the file. None of a compressed chunk: its records cannot be told apart before it is whole."""
+    fixed = 1 + 8 + 8 + 8 + 8 + 4  # opcode, record length, start and end times, size, crc
+    if len(data) < fixed + 4 or data[0] != Opcode.CHUNK:
+        return [], start
+    (n,) = struct.unpack_from("<I", data, fixed)
+    at = fixed + 4 + n + 8  # the records, after the compression's name and their length
+    if data[fixed + 4:fixed + 4 + n] != b"" or len(data) < at:
+        return [], start
+    body = data[at:at + struct.unpack_from("<Q", data, at - 8)[0]]
+    whole = 0
+    while whole + 9 <= len(body) and whole + 9 + struct.unpack_from("<Q", body, whole + 1)[0] <= len(body):
+        whole += 9 + struct.unpack_from("<Q", body, whole + 1)[0]
+    if not whole:
+        return [], start
+    records = breakup_chunk(mcap_records.Chunk(compression="", data=body[:whole], message_start_time=0,
+                                               message_end_time=0, uncompressed_crc=0, uncompressed_size=whole))
+    return records, start + at + whole
+
+
+def _read_mcap_storage(path: Path, file: Path, meta: Mapping[str, Any] | None, refused: str | None) -> Storage:
+    """:func:`_mcap_storage`, any failure a BagError (``refused``: why rosbags could not read it,
+    the clearer word for a file that is no MCAP at all)."""
+    try:
+        return _mcap_storage(path, file, meta)
+    except BagError:
+        raise
+    except _Unreadable as e:
+        raise BagError(f"{path}: unreadable bag ({refused or e})") from None
+    except Exception as e:  # noqa: BLE001 - damage the mcap reader does not name
+        raise BagError(f"{path}: unreadable bag ({type(e).__name__}: {e})") from None
+
+
+def _mcap_storage(path: Path, file: Path, meta: Mapping[str, Any] | None) -> Storage:
+    """An MCAP storage read with the mcap library's non-seeking reader; its topics those of
+    ``meta`` (metadata.yaml's) when there is one, else its channels'."""
+    schemas, channels, messages, why = _read_mcap(file)
+    if meta is None:
+        found = {(c.topic, schemas[c.schema_id].name): Recorded(
+            c.topic, schemas[c.schema_id].name, tuple(parse_qos(c.metadata.get("offered_qos_profiles", ""))), None)
+            for c in channels.values()}
+    else:
+        found = {(t["topic_metadata"]["name"], t["topic_metadata"]["type"]): Recorded(
+            t["topic_metadata"]["name"], t["topic_metadata"]["type"],
+            tuple(parse_qos(t["topic_metadata"].get("offered_qos_profiles") or [])), t["message_count"])
+            for t in meta.get("topics_with_message_count") or []}
+    by_channel = {}
+    for c in channels.values():
+        name = schemas[c.schema_id].name
+        if (c.topic, name) not in found:
+            raise BagError(f"{path}: the storage records {c.topic} ({name}), which metadata.yaml does not list:"
+                           f" {_FOREIGN}")
+        by_channel[c.id] = found[c.topic, name]
+    # rosbags gives log-time order; the file has the order they were written in
+    ordered = sorted(messages, key=lambda m: m.log_time)
+    return Storage(path, "mcap", list(found.values()), None if meta is None else meta.get("custom_data"), why,
+                   lambda: ((by_channel[m.channel_id], m.log_time, m.data) for m in ordered))
+
+
 def _by_name(topic_name: str, namespace: str) -> Topic | None:
     for t in T.RECORDED:
         if T.absolute(t.name, namespace) == topic_name:
@@ -206,47 +513,38 @@ def _by_name(topic_name: str, namespace: str) -> Topic | None:
 
 
 def read_bag(path: str | Path) -> Flight:
-    """A recorded flight, one row per step up to the last state received.
+    """A recorded flight, one row per step up to the last state received; from a storage cut
+    short, up to its last whole record (``damage`` says where it stopped).
 
     Raises:
-        BagError: missing path, not a bag, truncated or unreadable storage, no run description.
+        BagError: missing path, not a bag, no metadata.yaml, unreadable storage, no run
+        description, no state.
     """
-    path = Path(path)
-    if not path.exists():
-        raise BagError(f"{path}: no such file or directory")
-    if not path.is_dir() or not (path / "metadata.yaml").is_file():
-        raise BagError(f"{path}: not a rosbag2 directory (no metadata.yaml; a bag killed while recording"
-                       " needs `mcap recover` and `ros2 bag reindex` first)")
+    path = _bag_dir(path)
+    meta = _metadata(path)
+    if meta is None:
+        raise _no_metadata(path)
+    info = _run_description(path, meta.get("custom_data"))
     ts = typestore()
     rows: dict[str, list] = {t.name: [] for t in T.RECORDED}
-    try:
-        info = _run_description(path)
-        with Reader(path) as reader:
-            namespace = info.get("namespace", "/")
-            wanted = {c.id: _by_name(c.topic, namespace) for c in reader.connections}
-            conns = [c for c in reader.connections if wanted[c.id] is not None]
-            read = {c.id: 0 for c in conns}
-            # an empty connection list would read every topic: none recorded is none read
-            for conn, stamp, raw in reader.messages(connections=conns) if conns else ():
-                rows[wanted[conn.id].name].append((stamp, ts.deserialize_cdr(raw, conn.msgtype)))
-                read[conn.id] += 1
-            for c in conns:  # metadata.yaml counts what it was written for: another storage disagrees
-                if read[c.id] != c.msgcount:
-                    raise BagError(f"{path}: metadata.yaml counts {c.msgcount} messages on {c.topic}, the storage"
-                                   f" holds {read[c.id]}: the metadata is not this storage's; put back the"
-                                   " metadata.yaml recorded with it (`ros2 bag reindex` would rebuild one"
-                                   " without the run description, which scoring needs)")
-    except BagError:
-        raise
-    except Exception as e:  # noqa: BLE001 - rosbags raises many types for damaged files
-        raise BagError(f"{path}: unreadable bag ({type(e).__name__}: {e})") from None
+    with open_storage(path) as storage:
+        namespace = info.get("namespace", "/")
+        try:
+            wanted = {(t.topic, t.msgtype): _by_name(t.topic, namespace) for t in storage.topics}
+            for topic, stamp, raw in storage.messages():
+                if (kept := wanted.get((topic.topic, topic.msgtype))) is not None:
+                    rows[kept.name].append((stamp, ts.deserialize_cdr(raw, topic.msgtype)))
+        except BagError:
+            raise
+        except Exception as e:  # noqa: BLE001 - rosbags raises many types for damaged files
+            raise BagError(f"{path}: unreadable bag ({type(e).__name__}: {e})") from None
     p = info["parameters"]
     if "control_rate_hz" not in p:
         raise BagError(f"{path}: the run description has no control_rate_hz: cannot index steps")
     h_ns = int(round(1e9 / p["control_rate_hz"]))
     states = rows[T.STATE.name]
     if not states:
-        raise BagError(f"{path}: no {T.STATE.name} messages")
+        raise BagError(f"{path}: no {T.STATE.name} messages" + (f" ({storage.damage})" if storage.damage else ""))
     n = max(T.stamp_ns(m.header.stamp) for _, m in states) // h_ns + 1
 
     def steps(topic: Topic, width: int, values) -> np.ndarray:
@@ -276,7 +574,15 @@ def read_bag(path: str | Path) -> Flight:
                   dhat=steps(T.ESTIMATE, 3, vec), adaptation=steps(T.ADAPTATION_TOPIC, len(T.ADAPTATION), pos),
                   y=steps(T.OUTPUTS_TOPIC, len(T.OUTPUTS), pos), counts={k: len(v) for k, v in rows.items()},
                   planned_steps=planned, done=done, commands=commands,
-                  retunes=_retunes(info, rows[T.PARAMETER_EVENTS.name], rows[T.APPLIED.name], namespace))
+                  retunes=_retunes(info, rows[T.PARAMETER_EVENTS.name], rows[T.APPLIED.name], namespace),
+                  damage=storage.damage, salvaged=_salvaged((storage.custom or {}).get(SALVAGE_KEY)))
+
+
+def _salvaged(text: str | None) -> dict | None:
+    try:
+        return json.loads(text) if text else None
+    except ValueError:
+        return None
 
 
 def parameter_value(v) -> Any:
@@ -337,7 +643,8 @@ def flown_laws(retunes: Iterable[Mapping[str, Any]], law: str | None) -> str | N
 def score_bag(path: str | Path, *, metrics_params: Mapping[str, Any] | None = None) -> dict:
     """The flight's metrics from the bag alone, with the same functions as the live run, and
     whether the flight can be trusted as a whole: an incomplete flight (it ended before its
-    planned end, or has missing steps) gets no settling time, no verdict and no ess."""
+    planned end, has missing steps, or its storage was cut short) gets no settling time, no
+    verdict and no ess. A salvaged bag says from what (``salvaged``)."""
     f = read_bag(path)
     p = f.parameters
     mp = {"metrics.band_pct": 2.0, "metrics.ess_window_s": 2.0, "metrics.channels": ["theta"],
@@ -358,14 +665,17 @@ def score_bag(path: str | Path, *, metrics_params: Mapping[str, Any] | None = No
             "changed_from_scenario": changed_from_scenario(p), "ess_window_s": mp["metrics.ess_window_s"], **whole,
             "scored_on": T.STATE_TRUE.name if f.counts[T.STATE_TRUE.name] else T.STATE.name, "command_rad": [float(v) for v in r], "retunes": f.retunes,
             "missing_nodes": info.get("missing_nodes", []), "disagreements": info.get("disagreements", {}),
-            **({"realtime": f.done["realtime"]} if f.done and "realtime" in f.done else {}), **scored}
+            **({"realtime": f.done["realtime"]} if f.done and "realtime" in f.done else {}),
+            **({"salvaged": f.salvaged} if f.salvaged else {}), **scored}
 
 
 def bags_in(path: str | Path) -> list[Path]:
-    """``path`` if it is a bag, else the bags directly inside it (what ``make demo`` writes)."""
+    """``path`` if it is a bag, else the bags directly inside it (what ``make demo`` writes),
+    those a killed recorder left without metadata.yaml too (to be reported, not passed over)."""
     path = Path(path)
-    if path.is_dir() and not (path / "metadata.yaml").exists():
-        inner = sorted(d for d in path.iterdir() if d.is_dir() and (d / "metadata.yaml").is_file())
+    if path.is_dir() and not (path / "metadata.yaml").exists() and not _storage_files(path):
+        inner = sorted(d for d in path.iterdir()
+                       if d.is_dir() and ((d / "metadata.yaml").is_file() or _storage_files(d)))
         if inner:
             return inner
     return [path]
@@ -373,12 +683,15 @@ def bags_in(path: str | Path) -> list[Path]:
 
 def describe_incomplete(res: Mapping[str, Any]) -> str:
     """One line: why a scored bag is not a whole flight."""
-    parts = []
+    parts = [res["damage"]] if res.get("damage") else []
     planned = res.get("planned_duration_s")
     if res.get("status") is None:
         parts.append("no end-of-flight report")
     elif res["status"] == "realtime_missed":  # flown to its end, but slower or later than asked
-        return f"realtime_missed: {res.get('reason') or 'not a realtime flight'}"
+        missed = f"realtime_missed: {res.get('reason') or 'not a realtime flight'}"
+        if not parts:
+            return missed
+        parts.append(missed)
     elif res["status"] != "completed":
         parts.append(f"the plant ended it: {res['status']}" + (f" ({res['reason']})" if res.get("reason") else ""))
     if planned is not None and res["ends_at_s"] < planned - 1e-12:
@@ -386,3 +699,48 @@ def describe_incomplete(res: Mapping[str, Any]) -> str:
     for g in res.get("gaps", []):
         parts.append(f"{g['steps']} step{'s' if g['steps'] != 1 else ''} missing from t = {g['from_s']:.3f} s")
     return "incomplete: " + "; ".join(parts or ["not a whole flight"])
+
+
+def salvage(path: str | Path, out: str | Path) -> dict:
+    """Write ``out``, a new, whole bag (the storage of ``path``'s) of every message the bag at
+    ``path`` holds before its damage, on the topics it recorded them on, with its
+    metadata.yaml's custom data (the run description) as it was and, under
+    :data:`SALVAGE_KEY`, what it was salvaged from. A bag without metadata.yaml gives one
+    without the run description: its parameters are unknown.
+
+    Returns ``messages``, ``first_s`` and ``last_s`` (log times), ``damage`` (None: ``path``
+    was whole) and ``run`` (whether the run description came along).
+
+    Raises:
+        BagError: ``path`` cannot be read or holds no whole message, ``out`` exists or cannot
+        be written.
+    """
+    path, out = Path(path), Path(out)
+    with open_storage(path) as storage:
+        try:
+            messages = list(storage.messages())
+        except BagError:
+            raise
+        except Exception as e:  # noqa: BLE001 - rosbags raises many types for damaged files
+            raise BagError(f"{path}: unreadable bag ({type(e).__name__}: {e})") from None
+    if not messages:
+        raise BagError(f"{path}: nothing to salvage, not one whole message"
+                       + (f" ({storage.damage})" if storage.damage else ""))
+    custom = dict(storage.custom or {})
+    writer = BagWriter(out, storage=storage.kind)  # refuses an existing out
+    try:
+        with writer as w:
+            for topic, stamp, raw in messages:
+                w.copy(topic, stamp, raw)
+            for key, text in custom.items():
+                w.set_custom(key, text)
+            w.set_custom(SALVAGE_KEY, json.dumps({"from": str(path), "damage": storage.damage,
+                                                  "messages": len(messages)}, sort_keys=True))
+    except Exception as e:  # noqa: BLE001 - a full disk, a type the typestore lacks: none half written
+        shutil.rmtree(out, ignore_errors=True)
+        if isinstance(e, BagError):
+            raise
+        why = e.strerror if isinstance(e, OSError) else f"{type(e).__name__}: {e}"
+        raise BagError(f"{out}: cannot write ({why})") from None
+    return {"messages": len(messages), "first_s": messages[0][1] * 1e-9, "last_s": messages[-1][1] * 1e-9,
+            "damage": storage.damage, "run": RUN_KEY in custom}

@@ -12,13 +12,12 @@ import time
 from typing import Sequence
 
 from rclpy.node import Node
-from rosbags.rosbag2 import Reader
 
 from hfv_plant import topics as T
 from hfv_plant.ros import environment, messages as M, signals
 from hfv_plant.ros.spin import make_executor
 
-from hfv_control.io.bag import BagError, read_bag
+from hfv_control.io.bag import BagError, open_storage, read_bag
 
 #: Replaying fast must not overwrite unacknowledged samples.
 REPLAY_QOS = T.Qos(10000)
@@ -28,16 +27,21 @@ REPLAYED = tuple(t for t in T.RECORDED if t not in (T.DONE, T.PARAMETER_EVENTS, 
 def load_messages(path: str, topics: Sequence[str] | None = None) -> list[tuple[int, T.Topic, bytes]]:
     """``(log time ns, topic, bytes)`` of the bag, sorted by log time (stable). ``topics``: contract
     names (``hfv/state``, ``/hfv/state``) or the bag's own; one the bag does not have, or that is
-    not replayed, is a BagError naming it and the bag's replayable topics, before anything is read."""
-    namespace = read_bag(path).info.get("namespace", "/")  # validates the bag with one clear error
+    not replayed, is a BagError naming it and the bag's replayable topics, before anything is read.
+    A storage cut short is a BagError too: what is played is a whole recording (salvage it first)."""
+    flight = read_bag(path)  # validates the bag with one clear error
+    if flight.damage:
+        raise BagError(f"{path}: {flight.damage}: hfv-replay plays whole bags; `hfv-score --salvage {path} OUT`"
+                       " writes one of what it holds")
+    namespace = flight.info.get("namespace", "/")
     replayed = {T.absolute(t.name, namespace): t for t in REPLAYED}
     names = {t.name for t in REPLAYED}
     # a contract name in the bag's namespace, as before; any other name as the bag spells it
     asked = {n: T.absolute(n.lstrip("/") if n.lstrip("/") in names else n, namespace) for n in topics or ()}
     out = []
     try:
-        with Reader(path) as reader:
-            in_bag = {c.topic for c in reader.connections}
+        with open_storage(path) as storage:
+            in_bag = {t.topic for t in storage.topics}
             for n, resolved in asked.items():
                 if resolved not in replayed or resolved not in in_bag:
                     why = ("not in the bag" if resolved not in in_bag
@@ -45,10 +49,9 @@ def load_messages(path: str, topics: Sequence[str] | None = None) -> list[tuple[
                     raise BagError(f"{path}: topic {n}: {why}; the bag's replayable topics:"
                                    f" {', '.join(sorted(in_bag & replayed.keys())) or '(none)'}")
             by_name = {k: t for k, t in replayed.items() if k in in_bag and (not asked or k in asked.values())}
-            conns = [c for c in reader.connections if c.topic in by_name]
-            # an empty connection list would read every topic: none wanted is none read
-            for conn, stamp, raw in reader.messages(connections=conns) if conns else ():
-                out.append((stamp, by_name[conn.topic], bytes(raw)))
+            for topic, stamp, raw in storage.messages():
+                if topic.topic in by_name:
+                    out.append((stamp, by_name[topic.topic], bytes(raw)))
     except BagError:
         raise
     except Exception as e:  # noqa: BLE001

@@ -2,13 +2,17 @@
 
 A folder of bags (what ``make demo`` writes) scores each bag in it. A bag whose flight did not
 reach its planned end, or has missing steps, is *incomplete*: its row says so and gives no
-settling time, verdict or steady-state error. A bag whose parameters are not all known (a
+settling time, verdict or steady-state error. So is a bag whose MCAP was cut short (a crash,
+a full disk, a copy cut off): it is read up to its last whole record, and its row says how
+many bytes came after it. ``hfv-score --salvage BAG OUT`` writes OUT, a new, whole bag of what
+BAG holds, with its run description. A bag whose parameters are not all known (a
 node's were not recorded, or the nodes differ on one) is scored, and its row and a note say
 so. The Table-3 comparison with the paper takes only the whole flights whose parameters are
 known. Retunes made while it flew are listed.
 
 Exit status: 0; 1 when a bag of the call is incomplete or its parameters are not all known;
-2 when one cannot be read.
+2 when one cannot be read. --salvage: 0 when OUT is written; 1 when it is written without a run
+description (BAG had no metadata.yaml: OUT cannot be scored either); 2 when nothing is written.
 """
 from __future__ import annotations
 
@@ -21,7 +25,7 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 from hfv_control.core.laws import LAWS
-from hfv_control.io.bag import BagError, Flight, bags_in, describe_incomplete, read_bag, score_bag
+from hfv_control.io.bag import BagError, Flight, bags_in, describe_incomplete, read_bag, salvage, score_bag
 from hfv_control.io.report import comparison_table, fmt_num, fmt_ts, render, write_json
 from hfv_control.tools.common import console
 
@@ -131,15 +135,40 @@ def as_csv(results) -> str:
     return buf.getvalue()
 
 
+def salvage_bag(path: str, out: str) -> int:
+    """``--salvage``: one line of what was written (stdout), or why nothing was (stderr)."""
+    try:
+        res = salvage(path, out)
+    except BagError as e:
+        print(f"hfv-score: error: {e}", file=sys.stderr)
+        return 2
+    print(f"hfv-score: wrote {out}: {res['messages']} messages of {path}, t = {res['first_s']:.3f} to"
+          f" {res['last_s']:.3f} s ({res['damage'] or 'the bag was whole'})")
+    if not res["run"]:
+        print(f"hfv-score: warning: {path} had no metadata.yaml, so {out} has no run description either: the"
+              " flight's parameters are unknown and it cannot be scored (ros2 bag, Foxglove and PlotJuggler read"
+              " it)", file=sys.stderr)
+        return 1
+    return 0
+
+
 @console
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="hfv-score", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("bags", nargs="+", metavar="BAG", help="a bag, or a folder of bags")
+    ap.add_argument("bags", nargs="*", metavar="BAG", help="a bag, or a folder of bags")
     ap.add_argument("--json", metavar="FILE", help="write every bag's metrics as JSON ('-' for stdout)")
     ap.add_argument("--format", choices=("table", "markdown", "csv"), default="table")
     ap.add_argument("--plot", metavar="FILE.png", help="a Figure-7-style sheet (one bag: FILE; several: FILE-<n>.png)")
+    ap.add_argument("--salvage", nargs=2, metavar=("BAG", "OUT"),
+                    help="write OUT, a new, whole bag of what the damaged BAG holds up to its last whole record")
     args = ap.parse_args(argv)
+    if args.salvage:
+        if args.bags or args.json or args.plot:
+            ap.error("--salvage BAG OUT takes no other bag, --json or --plot")
+        return salvage_bag(*args.salvage)
+    if not args.bags:
+        ap.error("the following arguments are required: BAG")
     paths = [b for a in args.bags for b in bags_in(a)]
     results, failed = [], 0
     for i, path in enumerate(paths):

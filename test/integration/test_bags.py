@@ -157,7 +157,8 @@ def test_interrupted_run_leaves_a_readable_bag(tmp_path, ros_domain, storage, si
 
 def test_sigkill_leaves_the_data_and_the_scorer_says_so(tmp_path, ros_domain):
     """What SIGKILL leaves (docs/reliability.md): the MCAP data written so far, no metadata.yaml (so
-    neither the run description): the scorer refuses it in one line."""
+    neither the run description): the scorer refuses it in one line, and salvage writes a whole bag
+    of every message the stream reader finds in it, still without the run description."""
     from mcap.stream_reader import StreamReader
     from mcap.records import Message
 
@@ -173,6 +174,10 @@ def test_sigkill_leaves_the_data_and_the_scorer_says_so(tmp_path, ros_domain):
     assert n > 0
     r = subprocess.run([str(BIN / "hfv-score"), str(bag)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "metadata.yaml" in r.stderr
+    r = subprocess.run([str(BIN / "hfv-score"), "--salvage", str(bag), str(tmp_path / "salvaged")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and r.stdout.startswith(f"hfv-score: wrote {tmp_path / 'salvaged'}: {n} messages of")
+    assert "no run description" in r.stderr
 
 
 def test_reference_bag_scores_as_the_core_computes():
@@ -214,14 +219,17 @@ def test_scorer_bad_inputs_one_line_each_and_others_still_scored(tmp_path):
     (noise / "noise.mcap").write_bytes(os.urandom(4096))
     plain = tmp_path / "plain.txt"
     plain.write_text("not a bag")
-    bad = [tmp_path / "missing", truncated, empty, noise, plain]
-    r = subprocess.run([str(BIN / "hfv-score"), *map(str, bad), str(REFERENCE_BAG)], capture_output=True,
-                       text=True, timeout=120)
+    bad = [tmp_path / "missing", empty, noise, plain]
+    r = subprocess.run([str(BIN / "hfv-score"), *map(str, bad), str(truncated), str(REFERENCE_BAG)],
+                       capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == len(bad) and all(line.startswith("hfv-score: error: ") for line in lines)
     assert "Traceback" not in r.stderr
     assert "paper_harsh" in r.stdout  # the good bag was still scored
+    # half the MCAP: read up to its last whole message, an incomplete flight
+    assert ("incomplete: truncated: 52 bytes after the last whole record; no end-of-flight report; ends at"
+            " t = 1.13 s of 2 s") in r.stdout
 
 
 def test_score_bag_rejects_a_missing_path(tmp_path):

@@ -1,5 +1,6 @@
 """Damaged bags given to the scorer and the player: one clear line each, exit status 2,
-and the scorer still scores the good bags of the same call."""
+and the scorer still scores the good bags of the same call; but an MCAP cut short, which the
+scorer reads up to its last whole record as an incomplete flight (test_cut_bags.py)."""
 from __future__ import annotations
 
 import os
@@ -59,9 +60,13 @@ def damaged(tmp_path: Path) -> dict[str, Path]:
 
 def test_scorer_one_line_per_damaged_bag_and_the_good_one_scored(tmp_path):
     bad = damaged(tmp_path)
-    r = subprocess.run([str(BIN / "hfv-score"), *map(str, bad.values()), str(REFERENCE_BAG)],
+    cut = bad.pop("truncated")
+    r = subprocess.run([str(BIN / "hfv-score"), *map(str, bad.values()), str(cut), str(REFERENCE_BAG)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
+    # the third of the MCAP left is read up to its last whole message (0.75 s of the flight's 2 s)
+    assert ("incomplete: truncated: 6 bytes after the last whole record; no end-of-flight report; ends at"
+            " t = 0.75 s of 2 s") in r.stdout
     lines = r.stderr.strip().splitlines()
     assert len(lines) == len(bad), r.stderr
     for line, path in zip(lines, bad.values()):
