@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 from hfv_control.io.bag import BagError, BagWriter, open_storage, read_bag, score_bag
 from hfv_control.tools import score as score_tool
@@ -54,20 +54,26 @@ def score(capsys):
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(keep=st.integers(0, MCAP.stat().st_size))
+@example(keep=0).via("an empty file")
+@example(keep=30).via("inside the header record")
+@example(keep=MCAP.stat().st_size).via("the whole file")
 def test_an_mcap_cut_anywhere_holds_only_what_was_recorded(whole, tmp_path_factory, keep):
     full, full_messages = whole
     bag = cut_copy(tmp_path_factory.mktemp("cut") / "bag", keep)
-    try:
-        f = read_bag(bag)
-    except BagError as e:
-        # nothing before the first state: the line says why, and it is a cut
-        assert str(e).startswith(f"{bag}: ") and "\n" not in str(e)
-        assert keep < 1_000_000 and ("truncated" in str(e) or "empty" in str(e)), e
+    if keep == 0:
+        with pytest.raises(BagError, match=r"unreadable bag \(ReaderError: File .* seems to be empty\.\)$"):
+            read_bag(bag)
         return
     with open_storage(bag) as s:
         messages = [(t.topic, stamp, bytes(raw)) for t, stamp, raw in s.messages()]
     # the messages of the file's first bytes, each one as recorded
     assert len(messages) <= len(full_messages) and set(messages) <= set(full_messages)
+    if not any(topic == "/hfv/state" for topic, _, _ in messages):  # cut before the first state
+        with pytest.raises(BagError) as e:
+            read_bag(bag)
+        assert str(e.value) == f"{bag}: no hfv/state messages ({s.damage})" and s.damage.startswith("truncated: ")
+        return
+    f = read_bag(bag)
     res = f.completeness()
     if keep == MCAP.stat().st_size:
         assert res["complete"] and res["damage"] is None and len(messages) == len(full_messages)
