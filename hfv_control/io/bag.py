@@ -39,7 +39,9 @@ from rosbags.typesys import Stores, get_typestore
 
 from hfv_plant import metrics
 from hfv_plant import topics as T
+from hfv_plant.plant import period_ns, step_count
 from hfv_plant.topics import Topic
+from hfv_control.core.base import reference_from_params
 from hfv_control.sim.scenarios import changed_from_scenario
 
 #: The custom-metadata key of the run description.
@@ -208,7 +210,7 @@ class Flight:
             return np.asarray(self.commands[-1][1], float)
         p = self.parameters
         try:
-            return np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
+            return reference_from_params(p)
         except KeyError:
             raise BagError("the bag says nothing of the command (no hfv/command, no command parameters)") from None
 
@@ -541,7 +543,7 @@ def read_bag(path: str | Path) -> Flight:
     p = info["parameters"]
     if "control_rate_hz" not in p:
         raise BagError(f"{path}: the run description has no control_rate_hz: cannot index steps")
-    h_ns = int(round(1e9 / p["control_rate_hz"]))
+    h_ns = period_ns(p["control_rate_hz"])
     states = rows[T.STATE.name]
     if not states:
         raise BagError(f"{path}: no {T.STATE.name} messages" + (f" ({storage.damage})" if storage.damage else ""))
@@ -566,7 +568,7 @@ def read_bag(path: str | Path) -> Flight:
             pass
     commands = [(T.stamp_ns(m.header.stamp), vec(m)) for _, m in rows[T.COMMAND.name]]
     duration, rate = p.get("duration_s"), p.get("control_rate_hz")
-    planned = int(round(duration * 1e9 / h_ns)) if duration is not None and rate else None
+    planned = step_count(p) if duration is not None and rate else None
     x_meas = steps(T.STATE, 3, vec)
     truth = steps(T.STATE_TRUE, 3, vec) if rows[T.STATE_TRUE.name] else x_meas
     return Flight(info=info, h_ns=h_ns, t=np.arange(n) * h_ns * 1e-9,
