@@ -68,7 +68,7 @@ def loop_in_process(duration_s: float, decode_with_rclpy: bool = False) -> dict:
     contract's CDR reader (the comparison that justifies keeping the reader)."""
     from hfv_control.ros import runner
     from hfv_plant import topics
-    from hfv_plant.ros.messages import deserialize
+    from hfv_ros.messages import deserialize
     topics.decode.using = deserialize if decode_with_rclpy else None
     p = harsh(duration_s)
     seen = {}
@@ -123,7 +123,7 @@ def _ring_nodes(context, indices, hops: int, raw: bool = False):
     from rclpy.node import Node
 
     from hfv_plant import topics as T
-    from hfv_plant.ros.messages import qos, set_stamp
+    from hfv_ros.messages import qos, set_stamp
 
     class Hop(Node):
         def __init__(self, i):
@@ -204,7 +204,7 @@ def ring_in_process(hops: int, seconds: float, raw: bool = False) -> dict:
     import rclpy
     from rclpy.context import Context
 
-    from hfv_plant.ros.spin import make_executor
+    from hfv_ros.spin import make_executor
     ctx = Context()
     rclpy.init(context=ctx, args=[])
     nodes = _ring_nodes(ctx, range(hops), hops, raw)
@@ -241,8 +241,8 @@ def ring_child(proc: int, procs: int, hops: int) -> int:
     from std_msgs.msg import String
 
     from hfv_plant import topics as T
-    from hfv_plant.ros.messages import qos
-    from hfv_plant.ros.spin import make_executor
+    from hfv_ros.messages import qos
+    from hfv_ros.spin import make_executor
     rclpy.init(args=[])
     ctx = rclpy.get_default_context()
     nodes = _ring_nodes(ctx, [i for i in range(hops) if i % procs == proc], hops)
@@ -271,8 +271,8 @@ def ring_multiprocess(hops: int, procs: int, seconds: float) -> dict:
 
     from hfv_control.ros.children import die_with_parent
     from hfv_plant import topics as T
-    from hfv_plant.ros.messages import qos
-    from hfv_plant.ros.spin import make_executor
+    from hfv_ros.messages import qos
+    from hfv_ros.spin import make_executor
     children = [subprocess.Popen([sys.executable, str(HERE), "--ring-child", str(i), "--ring-procs", str(procs),
                                   "--ring-hops", str(hops)], stdin=subprocess.DEVNULL, preexec_fn=die_with_parent,
                                  env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))

@@ -5,7 +5,7 @@ comes from the ahead-of-time build of ``step.py`` when there is an up-to-date on
 (:mod:`hfv_kernels.aot`: no numba import, so a node starts in what the numpy core took), else
 from numba's JIT and its cache (importing numba and loading the cache take about a second and a
 half, which a node spends in the background while it starts and is discovered:
-``hfv_plant.ros.spin.warm_in_background``). The threaded campaign (``fly_parallel``) is always
+``hfv_ros.spin.warm_in_background``). The threaded campaign (``fly_parallel``) is always
 the JIT's. The layout constants come from the build when it serves, so they match its code.
 """
 

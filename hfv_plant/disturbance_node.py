@@ -5,9 +5,9 @@ from typing import Any, Mapping
 
 from hfv_plant.disturbance import DISTURBANCE_SPECS, disturbance_from_params
 from hfv_plant import topics as T
-from hfv_plant.ros import messages as M
-from hfv_plant.ros.params import ParamNode
-from hfv_plant.ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
+from hfv_ros import messages as M
+from hfv_ros.params import ParamNode
+from hfv_ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
 from hfv_plant.specs import LOOP_SPECS
 
 SPECS = DISTURBANCE_SPECS + LOOP_SPECS

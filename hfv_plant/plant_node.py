@@ -2,7 +2,7 @@
 
 Lockstep: publish ``x_k`` (stamped ``t_k``), wait for ``u_k`` and ``d_k`` with that stamp,
 integrate to ``t_{k+1}``, repeat. Realtime: step on absolute deadlines of the monotonic clock
-(:class:`hfv_plant.ros.pacing.Pacer`, a thread of its own) with the latest inputs held, and
+(:class:`hfv_ros.pacing.Pacer`, a thread of its own) with the latest inputs held, and
 measure the loop (tick lateness, input latency, late inputs, the achieved rate): a flight that
 misses ``realtime.*``'s thresholds ends ``realtime_missed``, not ``completed``. How inputs are
 taken is one policy object per mode (:class:`LockstepInputs`, :class:`RealtimeInputs`); the
@@ -34,13 +34,13 @@ from hfv_plant.actuator import Actuator
 from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS, outputs
 from hfv_plant.plant import PlantStepper, build_plant, period_ns, step_count
 from hfv_plant import topics as T
-from hfv_plant.ros import messages as M
-from hfv_plant.ros.diagnostics import ERROR, OK, WARN
-from hfv_plant.ros.environment import domain_id
-from hfv_plant.ros.pacing import Pacer, percentiles_us
-from hfv_plant.ros.params import ParamNode
-from hfv_plant.ros.spin import run_node, warm_in_background
-from hfv_plant.ros.timers import wall_timer
+from hfv_ros import messages as M
+from hfv_ros.diagnostics import ERROR, OK, WARN
+from hfv_ros.environment import domain_id
+from hfv_ros.pacing import Pacer, percentiles_us
+from hfv_ros.params import ParamNode
+from hfv_ros.spin import run_node, warm_in_background
+from hfv_ros.timers import wall_timer
 from hfv_plant.sensors import SENSOR_SPECS, Sensors
 from hfv_plant.specs import ACTUATOR_SPECS, LOOP_SPECS, PLANT_NODE_SPECS, RUN_SPECS, UNCERTAINTY_SPECS
 
@@ -51,9 +51,9 @@ SPECS = (VEHICLE_SPECS + AERO_SPECS + UNCERTAINTY_SPECS + RUN_SPECS + LOOP_SPECS
 #: against the flight's own thresholds, realtime.*, is a WARN).
 RATE_ERROR_SHARE = 0.9
 LATE_ERROR_SHARE = 0.1
-#: The loop topics and how many nodes may publish each: one (the plant's own, the controller's,
+#: The loop topics the plant checks and how many nodes must publish each: one (the controller's,
 #: the injector's), at most one (the estimate: a law without the observer flies without one).
-ONE_PUBLISHER = ((T.ELEVATOR_CMD, 1), (T.DISTURBANCE, 1), (T.ESTIMATE, 0), (T.ADAPTATION_TOPIC, 0))
+ONE_PUBLISHER = ((T.ELEVATOR_CMD, 1), (T.DISTURBANCE, 1), (T.ESTIMATE, 0))
 #: Realtime: how many of the last states' send times are kept, to time the inputs answering them.
 SENT_RING = 4096
 #: How long a plant that refused to fly (a clash) stays in the graph, so that the other
@@ -363,7 +363,7 @@ class PlantNode(ParamNode):
         """The inputs have publishers, and every node answering the states (publishing the
         command, the disturbance or the estimate: each reads ``hfv/state``) has its state
         reader in this node's graph. The state's writer holds its first message until it has
-        matched every reader the graph knows (:class:`~hfv_plant.ros.messages.LoopPublisher`),
+        matched every reader the graph knows (:class:`~hfv_ros.messages.LoopPublisher`),
         so with both, state 0 reaches each of them: a node's own ``ready`` says only that its
         reader has matched our writer, not that our side knows its reader yet."""
         if not (self.pub_state.get_subscription_count() >= 2 and self.sub_cmd.get_publisher_count() >= 1

@@ -243,7 +243,7 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def load_params_file(path: str, *, node_names: Iterable[str] = ()) -> dict[str, Any]:
     """A ROS 2 parameter file as a flat ``name -> value`` dict, read as rcl reads it
-    (:mod:`hfv_plant.ros.arguments`: the same typing, launch_ros's ``!!python/tuple`` a list).
+    (:mod:`hfv_plant.ros_arguments`: the same typing, launch_ros's ``!!python/tuple`` a list).
 
     Every section applies (the offline tools fly every node), in file order, unless
     ``node_names`` are given: then only the sections whose pattern matches one of those nodes in
@@ -253,7 +253,7 @@ def load_params_file(path: str, *, node_names: Iterable[str] = ()) -> dict[str, 
     Raises:
         ParameterError: the file is missing, not YAML, or not in that layout.
     """
-    from hfv_plant.ros import arguments
+    from hfv_plant import ros_arguments as arguments
     try:
         sections = arguments.parameter_file(path)
     except arguments.ArgumentError as e:

@@ -37,15 +37,6 @@ LOOP_SPECS = (
               0.0, 3600.0, low_open=True),
 )
 
-#: The controller node only: what to do when the observer falls silent.
-CONTROLLER_NODE_SPECS = (
-    ParamSpec("controller.estimate_timeout_s", "double", 1.0, "s",
-              "lockstep: wall time without the step's estimate before the controller flies on without the"
-              " observer (hybrid -> adaptive, indi_observer -> indi)", 0.0, 3600.0, low_open=True),
-    ParamSpec("controller.estimate_stale_steps", "integer", 50, "steps",
-              "realtime: an estimate older than this many steps counts as lost (same fallback)", 1, 10 ** 9),
-)
-
 #: The elevator actuator (hfv_plant.actuator): the plant flies it; the observer and the
 #: controller declare it too, as the actuator their laws assume by default (model.actuator: plant).
 ACTUATOR_SPECS = (
@@ -61,7 +52,7 @@ ACTUATOR_SPECS = (
     ParamSpec("elevator_damping", "double", 0.7, "", "damping ratio of the servo", 0.0, 10.0, low_open=True),
 )
 
-#: The plant's realtime loop (hfv_plant.ros.pacing): its pace, its scheduling, and what a flight
+#: The plant's realtime loop (hfv_ros.pacing): its pace, its scheduling, and what a flight
 #: must meet to be a realtime flight (else it ends ``realtime_missed``, exit 1, and is not scored).
 REALTIME_SPECS = (
     ParamSpec("realtime.speed", "double", 1.0, "", "realtime: the real-time factor, simulated seconds per wall second"

@@ -1,9 +1,12 @@
 """The topic contract: every topic's name, message type, QoS and field layout, defined once.
 
-Every node, the runner's collector, the recorder, the player and the bag reader use these
-definitions; nothing else spells a topic name or indexes a message by position. This module
-is pure (no rclpy): the bag tools use it without ROS, and :mod:`hfv_plant.ros.messages` binds
-it to rclpy's message classes and QoS profiles.
+This module holds the topics the plant side knows (what the plant and the injector publish and
+read, and what every node announces); the control side's own (the adaptation) and the sets of a
+flight's topics are :mod:`hfv_control.topics`, which gives the whole contract. Every node, the
+runner's collector, the recorder, the player and the bag reader use these definitions; nothing
+else spells a topic name or indexes a message by position. This module is pure (no rclpy): the
+bag tools use it without ROS, and :mod:`hfv_ros.messages` binds it to rclpy's message classes
+and QoS profiles.
 
 Names. Loop topics are relative, so a namespace or a remap runs two vehicles side by side;
 ``/clock`` and ``/diagnostics`` are absolute, as ROS tools expect, and ``/parameter_events``
@@ -38,6 +41,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from hfv_plant.model import OUTPUT_LABELS
+
+
+#: The contract (what hfv_control.topics re-exports with the control side's own)
+__all__ = [
+    'Qos', 'LOOP_PUB', 'LOOP_SUB', 'RECORD_SUB', 'LATCHED_PUB', 'LATCHED_SUB', 'DIAGNOSTICS_QOS',
+    'PARAMETER_EVENTS_QOS', 'Layout', 'OUTPUTS', 'ELEVATOR', 'Topic', 'VECTOR3_STAMPED', 'JOINT_STATE', 'STRING',
+    'STATE', 'STATE_TRUE', 'DISTURBANCE', 'ESTIMATE', 'ELEVATOR_CMD', 'ABSURD_ELEVATOR_RAD', 'OUTPUTS_TOPIC',
+    'REFERENCE', 'COMMAND', 'READY', 'DONE', 'CLOCK', 'DIAGNOSTICS', 'PARAMETER_EVENTS', 'APPLIED', 'absolute',
+    'stamp_ns', 'seconds_to_ns', 'decode', 'decode_vector3_stamped', 'decode_joint_state', 'decode_many',
+    'Writer', 'header_stamp_ns'
+]
 
 
 @dataclass(frozen=True)
@@ -86,8 +100,6 @@ class Layout:
 #: seconds, of the command that elevator came from (-1: none yet). A controller that joins a
 #: run uses that stamp to know its own commands are being flown.
 OUTPUTS = Layout(OUTPUT_LABELS + ("elevator_applied", "elevator_cmd_stamp_s"))
-#: hfv/adaptation: the MRAC gains and reference model the step's command was computed with.
-ADAPTATION = Layout(("theta1_alpha", "theta1_q", "theta1_theta", "theta2", "xm_alpha", "xm_q", "xm_theta"))
 #: hfv/elevator_cmd: one joint.
 ELEVATOR = Layout(("elevator",))
 
@@ -122,8 +134,6 @@ ABSURD_ELEVATOR_RAD = 1.5707963267948966
 OUTPUTS_TOPIC = Topic("hfv/outputs", JOINT_STATE, LOOP_PUB,
                       "outputs at t_k of the true state (qdot as its sensor gives it) and the elevator flown, one"
                       " named position each", OUTPUTS)
-ADAPTATION_TOPIC = Topic("hfv/adaptation", JOINT_STATE, LOOP_PUB,
-                         "Theta1, Theta2 and xm of step k, one named position each", ADAPTATION)
 REFERENCE = Topic("hfv/reference", VECTOR3_STAMPED, LOOP_PUB,
                   "optional command override: x = alpha_c, y = q_c, z = theta_c (rad)")
 COMMAND = Topic("hfv/command", VECTOR3_STAMPED, LATCHED_PUB,
@@ -139,16 +149,6 @@ PARAMETER_EVENTS = Topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent
 APPLIED = Topic("hfv/applied", "rcl_interfaces/msg/ParameterEvent", Qos(100),
                 "the parameters a node has applied, as the values they took, stamped with the step from which"
                 " they act (a set takes effect at the node's next step; /parameter_events says when it was made)")
-#: The topics of one step of the loop, each published once a step.
-LOOP = (STATE, OUTPUTS_TOPIC, DISTURBANCE, ESTIMATE, ELEVATOR_CMD, ADAPTATION_TOPIC)
-#: What a bag of a flight holds: the loop, the truth (with the sensor models on), the command
-#: override and the command in force, the end-of-flight report, the live retunes (as they were
-#: made, and as the nodes applied them).
-RECORDED = LOOP + (STATE_TRUE, REFERENCE, COMMAND, DONE, PARAMETER_EVENTS, APPLIED)
-#: Every topic of the contract by name.
-BY_NAME = {t.name: t for t in RECORDED + (READY, CLOCK, DIAGNOSTICS)}
-
-
 def absolute(name: str, namespace: str = "/") -> str:
     """``name`` resolved in ``namespace`` (what rosbag2 records), e.g. ``/veh1/hfv/state``."""
     if name.startswith("/"):

@@ -1,4 +1,4 @@
-"""Command lines whose parameters rcl and hfv_plant.ros.arguments must read alike (``{tmp}``: a
+"""Command lines whose parameters rcl and hfv_plant.ros_arguments must read alike (``{tmp}``: a
 folder holding the files of :func:`write_files`). Not a test module."""
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Test-session setup shared by every test directory.
 
 Runs at import time, before any test module (or anything it imports) can load rclpy: the
-package's process policy (:func:`hfv_plant.ros.environment.configure`: discovery on this
+package's process policy (:func:`hfv_ros.environment.configure`: discovery on this
 machine only), and the ROS domains the tests use:
 
 - ``ROS_DOMAIN_ID`` set by the user (``ROS_DOMAIN_ID=30 make test``): every test runs on it,
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from hfv_plant.ros import environment
+from hfv_ros import environment
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # whatever the shell says: tests stay on loopback
 environment.configure()

@@ -5,7 +5,7 @@ These names are used verbatim by ``hfv-sim --set``, the YAML files in
 """
 from __future__ import annotations
 
-from hfv_plant.specs import CONTROLLER_NODE_SPECS, PLANT_SPECS
+from hfv_plant.specs import PLANT_SPECS
 from hfv_plant.schema import ParamSpec, Schema
 
 from hfv_control.core.base import LAWS
@@ -76,6 +76,15 @@ MODEL_SPECS = (
               "model.actuator custom: servo natural frequency (0: ideal)", 0.0, 1.0e4),
     ParamSpec("model.elevator_damping", "double", 0.7, "", "model.actuator custom: servo damping ratio",
               0.0, 10.0, low_open=True),
+)
+
+#: The controller node only: what to do when the observer falls silent.
+CONTROLLER_NODE_SPECS = (
+    ParamSpec("controller.estimate_timeout_s", "double", 1.0, "s",
+              "lockstep: wall time without the step's estimate before the controller flies on without the"
+              " observer (hybrid -> adaptive, indi_observer -> indi)", 0.0, 3600.0, low_open=True),
+    ParamSpec("controller.estimate_stale_steps", "integer", 50, "steps",
+              "realtime: an estimate older than this many steps counts as lost (same fallback)", 1, 10 ** 9),
 )
 
 METRIC_SPECS = (

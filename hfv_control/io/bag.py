@@ -38,7 +38,7 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_typestore
 
 from hfv_plant import metrics
-from hfv_plant import topics as T
+from hfv_control import topics as T
 from hfv_plant.plant import period_ns, step_count
 from hfv_plant.topics import Topic
 from hfv_control.core.base import reference_from_params

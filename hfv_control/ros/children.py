@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from hfv_plant.ros import environment
+from hfv_ros import environment
 
 #: prctl(2) option: the signal a child receives when its parent thread dies.
 PR_SET_PDEATHSIG = 1

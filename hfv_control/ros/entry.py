@@ -1,10 +1,10 @@
-"""Entry points of the package's node executables (see :func:`hfv_plant.ros.signals.launch`).
+"""Entry points of the package's node executables (see :func:`hfv_ros.signals.launch`).
 
 The plant and the injector are hfv_plant's nodes, which know only their own parameters (the
 lower layer knows nothing of the laws). Their executables run them here, with every name a node
 of the package declares, so that they refuse a typo in a parameter file or a ``-p`` as the
 control side's nodes do, while one ``/**:`` file still serves the whole graph."""
-from hfv_plant.ros.signals import launch
+from hfv_ros.signals import launch
 
 
 def plant() -> int:
@@ -40,6 +40,6 @@ def _with_package_names(module: str) -> int:
     after the stop handlers, and not run after a Ctrl-C during the import, as :func:`launch` does."""
     import importlib
     from hfv_control.core.specs import NODE_PARAMETERS
-    from hfv_plant.ros.signals import stop_requested
+    from hfv_ros.signals import stop_requested
     main = importlib.import_module(module).main
     return 0 if stop_requested() else main(known=NODE_PARAMETERS)

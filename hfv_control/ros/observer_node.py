@@ -16,11 +16,11 @@ import numpy as np
 
 from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS, nominal_model
 from hfv_plant.plant import period_ns
-from hfv_plant import topics as T
-from hfv_plant.ros import messages as M
-from hfv_plant.ros.params import ParamNode
-from hfv_plant.ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
-from hfv_plant.ros.timers import wall_timer
+from hfv_control import topics as T
+from hfv_ros import messages as M
+from hfv_ros.params import ParamNode
+from hfv_ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
+from hfv_ros.timers import wall_timer
 from hfv_plant.specs import ACTUATOR_SPECS, LOOP_SPECS, RATE_SPECS
 
 from hfv_control.core.laws import actuator_model, observer_from_params

@@ -13,9 +13,9 @@ from typing import Sequence
 
 from rclpy.node import Node
 
-from hfv_plant import topics as T
-from hfv_plant.ros import environment, messages as M, signals
-from hfv_plant.ros.spin import make_executor
+from hfv_control import topics as T
+from hfv_ros import environment, messages as M, signals
+from hfv_ros.spin import make_executor
 
 from hfv_control.io.bag import BagError, open_storage, read_bag
 
@@ -97,7 +97,7 @@ class Player(Node):
 def replay(path: str, *, rate: float | None = 1.0, topics=None, context=None, extra_nodes=(),
            wait_subscribers_s: float = 10.0, timing: dict | None = None) -> int:
     """Play a bag; returns the number of messages published. Stops early on SIGINT/SIGTERM
-    (with :mod:`hfv_plant.ros.signals` installed). ``timing``, if given, receives the recorded
+    (with :mod:`hfv_ros.signals` installed). ``timing``, if given, receives the recorded
     span published and the wall time it took (``recorded_s``, ``wall_s``)."""
     msgs = load_messages(path, topics)
     own = context is None

@@ -26,11 +26,11 @@ from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 
-from hfv_plant import topics as T
-from hfv_plant.ros import messages as M
-from hfv_plant.ros.params import ParamNode
-from hfv_plant.ros.spin import ReadyAnnouncer, run_node
-from hfv_plant.ros.timers import wall_timer
+from hfv_control import topics as T
+from hfv_ros import messages as M
+from hfv_ros.params import ParamNode
+from hfv_ros.spin import ReadyAnnouncer, run_node
+from hfv_ros.timers import wall_timer
 
 from hfv_control.core.specs import LOOP_NODES, NODE_PARAMETERS, RECORDER_SPECS, SCHEMA
 from hfv_control.io.bag import BagError, BagWriter, rosbag2_qos
@@ -88,7 +88,7 @@ class Recorder(ParamNode):
     SPECS = SPECS
     KNOWN = NODE_PARAMETERS
     #: Asked to stop, how long the recorder still takes what has arrived (the end-of-flight report
-    #: that came as the launch was stopping it) before closing the bag (hfv_plant.ros.spin.drain).
+    #: that came as the launch was stopping it) before closing the bag (hfv_ros.spin.drain).
     DRAIN_S = 1.0
 
     def __init__(self, *, bag_dir: str | None = None, storage: str | None = None, **kwargs):

@@ -22,14 +22,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
-from hfv_plant import topics as T
+from hfv_control import topics as T
 from hfv_plant.plant import build_plant, period_ns, step_count
-from hfv_plant.ros import environment, messages as M, signals
-from hfv_plant.ros.spin import ReadyAnnouncer, make_executor
-from hfv_plant.ros.timers import wall_timer
+from hfv_ros import environment, messages as M, signals
+from hfv_ros.spin import ReadyAnnouncer, make_executor
+from hfv_ros.timers import wall_timer
 
 from hfv_control.core.laws import LAWS, reference_from_params
-from hfv_control.io.progress import progress_meter
+from hfv_control.progress import progress_meter
 from hfv_control.ros.children import NodeProcesses
 from hfv_control.sim.offline import Run
 

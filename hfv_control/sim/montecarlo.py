@@ -60,7 +60,7 @@ from tqdm import tqdm
 from hfv_plant.schema import ParameterError, did_you_mean, parse_assignment
 
 from hfv_kernels import K
-from hfv_control.io.progress import progress_meter
+from hfv_control.progress import progress_meter
 from hfv_control.sim.offline import ACTUATOR_KEYS
 from hfv_control.sim.scenarios import check_scenario, run_parameters
 from hfv_control.core.laws import LAWS
@@ -455,7 +455,7 @@ def run_chunk(task: ChunkTask, *, parallel: bool = False) -> dict[str, np.ndarra
 
 def progress_bar(total: float, *, mode: str = "auto", stream=None, after_s: float = 2.0,
                  label: str = "hfv-montecarlo") -> tqdm:
-    """The campaign's progress on stderr, in runs (:func:`hfv_control.io.progress.progress_meter`:
+    """The campaign's progress on stderr, in runs (:func:`hfv_control.progress.progress_meter`:
     a bar on a terminal, plain lines elsewhere).
 
     ``mode``: ``auto`` only on a terminal and once the campaign has run for ``after_s`` (short

@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from hfv_plant.schema import ParameterError, did_you_mean, load_params_file
-from hfv_plant.specs import CONTROLLER_NODE_SPECS, LOOP_SPECS, PLANT_NODE_SPECS
+from hfv_plant.specs import LOOP_SPECS, PLANT_NODE_SPECS
 
-from hfv_control.core.specs import SCHEMA
+from hfv_control.core.specs import CONTROLLER_NODE_SPECS, SCHEMA
 
 SCENARIOS = ("paper_harsh", "paper_ideal", "paper_command", "paper_realistic")
 
@@ -22,14 +22,11 @@ def config_dir() -> Path:
     """The ``config/`` directory: ``$HFV_CONFIG_DIR``, the source tree, or an install's ``share/hfv_control``."""
     here = Path(__file__).resolve()
     candidates = [Path(os.environ["HFV_CONFIG_DIR"])] if os.environ.get("HFV_CONFIG_DIR") else []
-    try:  # a ROS install: the package's share directory from the ament index
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            candidates.append(Path(get_package_share_directory("hfv_control")) / "config")
-        except (PackageNotFoundError, OSError):  # not installed there, or no AMENT_PREFIX_PATH
-            pass
-    except ImportError:
-        pass
+    # a ROS install: the package's share directory in a prefix of the ament index (AMENT_PREFIX_PATH,
+    # what ament_index_python searches; read here, so that this module stays free of ROS)
+    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        if (Path(prefix) / "share" / "ament_index" / "resource_index" / "packages" / "hfv_control").is_file():
+            candidates.append(Path(prefix) / "share" / "hfv_control" / "config")
     candidates.append(here.parents[2] / "config")  # the source tree: <repo>/hfv_control/sim/scenarios.py
     candidates.append(Path(sys.prefix) / "share" / "hfv_control" / "config")
     # a colcon install: <prefix>/lib/python3.X/site-packages/hfv_control/sim/scenarios.py

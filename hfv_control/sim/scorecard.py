@@ -14,7 +14,7 @@ Per law:
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -68,56 +68,3 @@ def scorecard(laws: Iterable[str] = tuple(LAWS), *, runs: int = 100, n_max: int 
 
 
 # -- presentation ---------------------------------------------------------------------------------
-
-def _ms(v) -> str:
-    return "-" if v is None else f"{1e3 * v:.2f}"
-
-
-def _gain(m: Mapping[str, Any]) -> str:
-    if m.get("note"):
-        return "-"
-    lo, hi = m["gain_margin_low"], m["gain_margin_high"]
-    return f"{0 if lo is None else format(lo, '.3g')}..{'inf' if hi is None else format(hi, '.3g')}"
-
-
-def _pm(m: Mapping[str, Any]) -> str:
-    return "-" if m.get("note") or m["phase_margin_deg"] is None else \
-        f"{m['phase_margin_deg']:.1f}@{m['crossover_rad_s']:.3g}"
-
-
-def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
-    """The scorecard as two tables (margins; the realistic flight) and the notes."""
-    from hfv_control.io.report import fmt_ts, render
-    from hfv_plant.metrics import diverged
-    head1 = ["law", "k range (cont)", "PM deg@rad/s (cont)", "DM ms (cont)", "k range (disc)",
-             "PM deg@rad/s (disc)", "DM ms (disc)", "settles to ms", f"DM ms ({card['realistic_scenario']})"]
-    head2 = ["law", "theta ts s", "ess rad", "ov %", "settled", "u rms deg", "u' rms deg/s"]
-    rows1, rows2, notes = [], [], []
-    for law, c in card["laws"].items():
-        mc, md, mr = c["margins"]["continuous"], c["margins"]["discrete"], c["realistic_margins"]
-        rows1.append([law, _gain(mc), _pm(mc), _ms(mc["delay_margin_s"]), _gain(md), _pm(md),
-                      _ms(md["delay_margin_s"]), _ms(c["largest_settling_delay_s"]), _ms(mr["delay_margin_s"])])
-        r, s0 = c["realistic"], c["realistic"]["seed0"]
-        gone = diverged(s0)  # no ess or ov shown
-        rows2.append([law, fmt_ts(s0).removesuffix(" s"),
-                      "-" if gone else f"{s0['ess']:.2e}",
-                      "-" if gone or s0["ov_pct"] is None else f"{s0['ov_pct']:.2f}",
-                      f"{100 * r['settle_rate']:.0f} %", "-" if r["u_rms_deg"] is None else f"{r['u_rms_deg']:.3f}",
-                      "-" if r["rate_rms_deg_s"] is None else f"{r['rate_rms_deg_s']:.2f}"])
-        said: dict[str, list[str]] = {}
-        for where, m in (("continuous", mc), ("discrete", md), (card["realistic_scenario"], mr)):
-            if m.get("note"):
-                said.setdefault(m["note"], []).append(where)
-        notes += [f"{law} ({', '.join(where)}): {note}" for note, where in said.items()]
-        if c.get("delay_note"):
-            notes.append(f"{law} (delay): {c['delay_note']}")
-    out = [f"Margins around {card['design_scenario']} (loop broken at the elevator, adaptation frozen;"
-           f" k: gain range, PM: phase margin at the crossover, DM: delay margin; 'settles to': the largest"
-           f" transport delay up to which the nonlinear {card['design_scenario']} flight settles):",
-           render(head1, rows1, left=(0,), markdown=markdown), "",
-           f"{card['realistic_scenario']} flown (seed 0; 'settled' over seeds 0..{card['runs'] - 1};"
-           f" elevator activity: mean over those flights):",
-           render(head2, rows2, left=(0,), markdown=markdown)]
-    if notes:
-        out += ["", *notes]
-    return "\n".join(out)

@@ -212,7 +212,8 @@ def bode_sheet(path: str, scenario: str = "paper_ideal") -> None:
 
 def print_scorecard(out=None, *, json_path: str | None = None, markdown: bool = False) -> dict:
     """Compute the scorecard, print it (and write it as JSON)."""
-    from hfv_control.sim.scorecard import scorecard, tables
+    from hfv_control.io.scorecard import tables
+    from hfv_control.sim.scorecard import scorecard
     card = scorecard()
     if json_path:
         write_json(card, json_path)

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from hfv_plant.ros import environment, signals
+from hfv_ros import environment, signals
 from hfv_plant.schema import did_you_mean
 
 from hfv_control.io.report import channel_table, comparison_table, fmt_num, fmt_ts

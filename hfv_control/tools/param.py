@@ -88,7 +88,7 @@ class Client:
     def __init__(self):
         import rclpy
         from rclpy.context import Context
-        from hfv_plant.ros import environment, signals
+        from hfv_ros import environment, signals
         environment.configure()
         self.rclpy = rclpy
         self.context = Context()
@@ -132,7 +132,7 @@ class Client:
 
 def typed_value(text: str):
     """A ``set`` value typed as rcl types ``-p NAME:=TEXT``."""
-    from hfv_plant.ros.arguments import ArgumentError, load_yaml
+    from hfv_plant.ros_arguments import ArgumentError, load_yaml
     try:
         return load_yaml(text, "value") if text.strip() else text
     except ArgumentError:
@@ -251,7 +251,7 @@ def do_dump(c: Client, args) -> int:
 
 def do_load(c: Client, args) -> int:
     from rclpy.parameter import Parameter
-    from hfv_plant.ros.arguments import ArgumentError, RosArguments, parameter_file
+    from hfv_plant.ros_arguments import ArgumentError, RosArguments, parameter_file
     node = absolute(args.node_name)
     c.wait_for_node(node, args.timeout, args.include_hidden_nodes)
     try:

@@ -16,7 +16,7 @@ from rclpy.utilities import remove_ros_args
 from hfv_control.io.bag import BagError
 from hfv_control.ros.player import replay
 from hfv_control.tools.common import Interrupted, ToolError, ToolParser, console, require_positive
-from hfv_plant.ros import signals
+from hfv_ros import signals
 
 
 @console("hfv-replay")

@@ -43,7 +43,7 @@ def flown_laws(f: Flight) -> list[str]:
 def bag_series(f: Flight) -> dict:
     """The sheet's series (:func:`hfv_control.io.plot.figure`) of a flight: the observer's
     estimate only if a law it flew has an observer, the adaptation only if one adapts."""
-    from hfv_plant import topics as T
+    from hfv_control import topics as T
     specs = [LAWS[law] for law in flown_laws(f) if law in LAWS]
     series = {"t": f.t, "x": f.x, "u": f.u, "d": f.d, "y": f.y[:, :T.OUTPUTS.index("elevator_applied")]}
     if any(s.observer for s in specs):

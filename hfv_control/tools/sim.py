@@ -119,7 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             from hfv_control.io.bag import BagError
             from hfv_control.ros import runner
             from hfv_control.ros.children import ChildError
-            from hfv_plant.ros import signals
+            from hfv_ros import signals
             if args.bag and Path(args.bag).exists():
                 raise ParameterError(f"--bag {args.bag}: already exists (a bag is never overwritten)")
             go = runner.run_multiprocess if args.multiprocess else runner.run_in_process
@@ -138,7 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"hfv-sim: {runner.realtime_summary(run.report)}", file=sys.stderr)
         else:
             from hfv_control.sim.offline import simulate
-            from hfv_plant.ros import signals
+            from hfv_ros import signals
             signals.interrupt_on_sigterm()
             run = simulate(params)
     except (ParameterError, LawError) as e:

@@ -22,10 +22,10 @@ from hfv_control.ros.controller_node import carry_state
 from hfv_control.core.laws import Controller, observer_from_params, reference_from_params
 from hfv_plant.plant import period_ns
 from hfv_plant.model import nominal_model
-from hfv_plant import topics as T
-from hfv_plant.ros.messages import qos, set_stamp
-from hfv_plant.ros.spin import make_executor
-from hfv_plant.topics import decode_joint_state, decode_vector3_stamped, stamp_ns
+from hfv_control import topics as T
+from hfv_ros.messages import qos, set_stamp
+from hfv_ros.spin import make_executor
+from hfv_control.topics import decode_joint_state, decode_vector3_stamped, stamp_ns
 from hfv_plant.plant import PlantStepper, build_plant, step_count
 from hfv_plant.disturbance import disturbance_from_params
 from hfv_plant.disturbance_node import DisturbanceInjector

@@ -90,8 +90,8 @@ def test_replay_into_a_fresh_observer_reproduces_the_estimate(recorded, ros_cont
 
     from hfv_control.ros import observer_node
     from hfv_control.ros.player import replay
-    from hfv_plant import topics as T
-    from hfv_plant.ros.messages import qos
+    from hfv_control import topics as T
+    from hfv_ros.messages import qos
     from hfv_control.ros.runner import node_parameters
 
     p, runs = recorded

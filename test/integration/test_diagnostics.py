@@ -19,7 +19,7 @@ from hfv_control.ros import runner
 from hfv_control.ros.controller_node import ControllerNode
 from hfv_plant.plant import period_ns
 from hfv_plant import topics as T
-from hfv_plant.ros.messages import qos, set_stamp
+from hfv_ros.messages import qos, set_stamp
 from hfv_plant.plant import PlantStepper, build_plant
 from hfv_plant.plant_node import PlantNode
 from hfv_plant import plant_node

@@ -257,7 +257,7 @@ def test_two_namespaced_flights_in_one_domain_each_equal_their_offline_run(ros_d
     import rclpy
     from rclpy.context import Context
     from hfv_plant.plant import step_count
-    from hfv_plant.ros.spin import make_executor
+    from hfv_ros.spin import make_executor
 
     ps = {"/veh1": harsh(1.0, law="hybrid"), "/veh2": harsh(1.0, law="nominal", seed=3, publish_clock=False)}
     ctx = Context()
@@ -303,7 +303,7 @@ def test_a_late_subscriber_sees_current_data(ros_domain):
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.qos import DurabilityPolicy, QoSProfile
 
-    from hfv_plant import topics as T
+    from hfv_control import topics as T
     from hfv_plant.plant_node import PlantNode
 
     class Echoing(PlantNode):
@@ -401,7 +401,7 @@ STUCK_NODE = """
 import sys, threading, time
 from rclpy.node import Node
 from rclpy.task import Future
-from hfv_plant.ros import spin
+from hfv_ros import spin
 
 class Stuck(Node):
     \"\"\"a node whose teardown never returns\"\"\"

@@ -74,7 +74,7 @@ def test_contract_decoders_match_rclpy_deserialisation():
     from rosbags.typesys import Stores, get_typestore
     from sensor_msgs.msg import JointState
 
-    from hfv_plant import topics as T
+    from hfv_control import topics as T
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
@@ -120,8 +120,8 @@ def test_contract_writers_give_what_rclpy_and_rosbags_read():
     from rclpy.serialization import deserialize_message
     from rosbags.typesys import Stores, get_typestore
 
-    from hfv_plant import topics as T
-    from hfv_plant.ros.messages import TYPES
+    from hfv_control import topics as T
+    from hfv_ros.messages import TYPES
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     rng = np.random.default_rng(11)

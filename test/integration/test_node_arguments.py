@@ -1,4 +1,4 @@
-"""What a node gets from its command line: hfv_plant.ros.arguments held against rcl itself (a
+"""What a node gets from its command line: hfv_plant.ros_arguments held against rcl itself (a
 node that declares every override it was given), and what the package's nodes refuse before
 they start (a typo rclpy would take silently, a bad value)."""
 from __future__ import annotations
@@ -9,8 +9,8 @@ import pytest
 import rclpy
 from rclpy.context import Context
 
-from hfv_plant.ros import arguments
-from hfv_plant.ros.spin import start_overrides
+from hfv_plant import ros_arguments as arguments
+from hfv_ros.spin import start_overrides
 from hfv_plant.schema import ParameterError
 from hfv_control.ros.controller_node import ControllerNode
 from hfv_control.ros.observer_node import ObserverNode

@@ -8,8 +8,8 @@ from sensor_msgs.msg import JointState
 from hfv_control.ros import runner
 from hfv_plant import topics as T
 from hfv_plant.model import OUTPUT_LABELS
-from hfv_plant.ros.messages import qos
-from hfv_plant.ros.spin import ReadyAnnouncer
+from hfv_ros.messages import qos
+from hfv_ros.spin import ReadyAnnouncer
 
 from rosutil import harsh
 

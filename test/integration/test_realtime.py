@@ -15,8 +15,8 @@ from rclpy.parameter_client import AsyncParameterClient
 
 from hfv_control.ros import runner
 from hfv_plant import topics as T
-from hfv_plant.ros import messages as M
-from hfv_plant.ros.spin import make_executor
+from hfv_ros import messages as M
+from hfv_ros.spin import make_executor
 from hfv_plant.plant import PlantStepper, build_plant
 
 from rosutil import DiagnosticsListener, LateInjector, RecordingPlant, harsh, node_loop

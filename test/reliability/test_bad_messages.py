@@ -14,7 +14,7 @@ from sensor_msgs.msg import JointState
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "integration"))
 
 from hfv_plant.plant import period_ns  # noqa: E402
-from hfv_plant.ros.messages import set_stamp  # noqa: E402
+from hfv_ros.messages import set_stamp  # noqa: E402
 from rosutil import harsh, spin_until  # noqa: E402
 from test_diagnostics import started_plant  # noqa: E402
 

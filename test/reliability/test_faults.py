@@ -82,7 +82,7 @@ def test_controller_killed_with_hold_the_plant_flies_on_with_the_last_command(tm
     # the elevator flown; the hybrid law's command changes every step while the controller lives).
     # Not compared with the bag's last command: on a starved machine the recorder can miss the
     # last ones sent before the kill (seen: ~100; their repairs die with the controller's process).
-    from hfv_plant import topics as T
+    from hfv_control import topics as T
     applied = b.y[:, T.OUTPUTS.index("elevator_applied")]
     changes = np.flatnonzero(np.isfinite(applied[1:]) & np.isfinite(applied[:-1]) & (applied[1:] != applied[:-1]))
     last_change = int(changes[-1]) + 1
@@ -287,7 +287,7 @@ def test_the_shared_memory_a_killed_node_leaves_is_cleaned(ros_domain):
     """A process killed by SIGKILL leaves its Fast DDS shared-memory segment in /dev/shm (until
     the next reboot); ``clean_shared_memory`` (run by the runner after a child died by a signal,
     and at the end of the test session) removes it, and leaves alone what a live process holds."""
-    from hfv_plant.ros import environment
+    from hfv_ros import environment
 
     code = ("import rclpy, sys, time; rclpy.init(); n = rclpy.create_node('shm_probe');"
             " print('up', flush=True); time.sleep(60)")

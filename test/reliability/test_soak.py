@@ -28,8 +28,8 @@ def test_ten_minute_flight_loses_nothing_and_does_not_grow(tmp_path, ros_domain)
 
     from hfv_control.ros import runner
     from hfv_control.io.bag import header_stamp_ns
-    from hfv_plant import topics as T
-    from hfv_plant.ros.messages import qos
+    from hfv_control import topics as T
+    from hfv_ros.messages import qos
 
     samples = {}
 

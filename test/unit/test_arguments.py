@@ -1,4 +1,4 @@
-"""The ROS arguments read as rcl reads them (hfv_plant.ros.arguments), without rclpy: the
+"""The ROS arguments read as rcl reads them (hfv_plant.ros_arguments), without rclpy: the
 rules of rcl_yaml_param_parser and rclpy's node matching written as cases. The same cases are
 held against rcl itself in test/integration/test_node_arguments.py."""
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import pytest
 
 from argument_cases import FILES  # test/argument_cases.py: shared with the test held against rcl
-from hfv_plant.ros import arguments as A
+from hfv_plant import ros_arguments as A
 from hfv_plant.schema import ParameterError, load_params_file
 
 #: launch_ros writes a list parameter as a tuple, which PyYAML's safe loader refuses.

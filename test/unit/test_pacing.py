@@ -1,4 +1,4 @@
-"""The realtime loop's pacing (hfv_plant.ros.pacing): ticks on absolute deadlines, an overrun
+"""The realtime loop's pacing (hfv_ros.pacing): ticks on absolute deadlines, an overrun
 re-anchors the grid instead of bursting the missed ticks, and the loop measures itself."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from hfv_plant.ros.pacing import Pacer, configure_thread, percentiles_us
+from hfv_ros.pacing import Pacer, configure_thread, percentiles_us
 
 PERIOD_NS = 2_000_000
 pytestmark = pytest.mark.realtime  # ticks on the wall clock: alone, after the others (make test)

@@ -1,4 +1,4 @@
-"""The tools' progress (hfv_control.io.progress): a bar on a terminal, plain lines in a log."""
+"""The tools' progress (hfv_control.progress): a bar on a terminal, plain lines in a log."""
 from __future__ import annotations
 
 import io
@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import tqdm.std
 
-from hfv_control.io.progress import progress_meter
+from hfv_control.progress import progress_meter
 
 
 class FakeTTY(io.StringIO):

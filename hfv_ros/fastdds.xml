@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS settings for every hfv_control process (ros_support sets
+  Fast DDS settings for every hfv_control process (hfv_ros.environment sets
   FASTRTPS_DEFAULT_PROFILES_FILE to this file unless it is already set).
 
   heartbeatPeriod 0.1 s (Fast DDS default: 3 s). A reliable, volatile reader that

@@ -17,7 +17,7 @@ class Diagnostics:
     """Counters and last messages of one node, published on ``/diagnostics``."""
 
     def __init__(self, node: Node, period_s: float = 1.0):
-        from hfv_plant.ros.messages import publisher
+        from hfv_ros.messages import publisher
         from hfv_plant.topics import DIAGNOSTICS
         self.node = node
         self.counts: dict[str, int] = {}
@@ -27,7 +27,7 @@ class Diagnostics:
         #: If set, ``() -> (level, message or "")`` replaces the event level at each publish.
         self.level_of: Callable[[], tuple[int, str]] | None = None
         self.pub = publisher(node, DIAGNOSTICS)
-        from hfv_plant.ros.timers import wall_timer
+        from hfv_ros.timers import wall_timer
         self.timer = wall_timer(node, period_s, self.publish)
 
     def count(self, key: str, message: str = "", *, level: int = WARN, log_every: int = 0) -> None:

@@ -26,9 +26,9 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from hfv_plant.ros import arguments
-from hfv_plant.ros.diagnostics import Diagnostics
-from hfv_plant.ros.messages import publisher, set_stamp
+from hfv_plant import ros_arguments as arguments
+from hfv_ros.diagnostics import Diagnostics
+from hfv_ros.messages import publisher, set_stamp
 from hfv_plant.topics import APPLIED
 from hfv_plant.schema import ParameterError, ParamSpec, Schema, did_you_mean
 
@@ -77,7 +77,7 @@ class ParamNode(Node):
     def __init__(self, name: str, specs: Iterable[ParamSpec], *, parameter_overrides: Sequence[Parameter] = (),
                  known: Schema | None = None, **kwargs):
         """``parameter_overrides``: the values given at start (rclpy's own argument; a node
-        executable passes what its command line says, :func:`hfv_plant.ros.spin.run_node`), each
+        executable passes what its command line says, :func:`hfv_ros.spin.run_node`), each
         given its declared type first, as a live set is (rclpy runs no pre-set callback when it
         declares, and refuses an integer for a double there); the values of node-local
         ``cli_args`` likewise, under them, as rclpy ranks the two. ``known``: every parameter a

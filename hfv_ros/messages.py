@@ -105,7 +105,7 @@ class LoopPublisher:
         if self.timer is None:
             import time
             self.deadline = time.monotonic() + self.timeout_s
-            from hfv_plant.ros.timers import wall_timer
+            from hfv_ros.timers import wall_timer
             self.timer = wall_timer(self.node, self.poll_s, self._release)
         self._release()
 

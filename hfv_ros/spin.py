@@ -20,9 +20,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
-from hfv_plant.ros import arguments, environment, signals
-from hfv_plant.ros.messages import publisher
-from hfv_plant.ros.timers import wall_timer
+from hfv_plant import ros_arguments as arguments
+from hfv_ros import environment, signals
+from hfv_ros.messages import publisher
+from hfv_ros.timers import wall_timer
 from hfv_plant.topics import READY
 from hfv_plant.schema import ParameterError, Schema
 
@@ -138,7 +139,7 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
     (``factory``, whose ``NODE_NAME`` is its default name) gets the values its command line
     gives it (:func:`start_overrides`) as ``parameter_overrides``; ``known`` (default: the
     factory's ``KNOWN``): every name a node of the graph declares, to refuse the others
-    (:class:`~hfv_plant.ros.params.ParamNode`)."""
+    (:class:`~hfv_ros.params.ParamNode`)."""
     environment.configure()
     args = list(sys.argv if args is None else args)
     prog = os.path.basename(args[0])
