@@ -25,7 +25,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 #: Run first (cheap) to last (longest); anything else found afterwards, by name.
-ORDER = ("offline_sim", "core_vs_python_control", "montecarlo", "ros_loop")
+ORDER = ("offline_sim", "core_vs_python_control", "montecarlo", "ros_loop", "realtime")
 #: The last commit with the pure-numpy core: what the compiled step is compared with (node
 #: start-up, the ROS loop), checked out in a temporary git worktree by those benches.
 BASELINE = "59cb11e"
