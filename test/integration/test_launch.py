@@ -96,13 +96,13 @@ def test_a_flight_that_fails_makes_ros2_launch_exit_1(workspace, ros_domain, tmp
     assert "realtime_missed" in out.stdout and "plant-1 exited with status 1" in out.stdout, out.stdout[-3000:]
 
 
-def test_ctrl_c_ends_every_node_within_the_grace_and_the_bag_is_readable(workspace, ros_domain, tmp_path):
-    """SIGINT to ``ros2 launch`` mid-flight: every node ends on launch's own SIGINT (no SIGTERM,
-    no SIGKILL after launch's 5 s), and the bag is closed and scored as incomplete.
-    (20 of 20 trials: make soak.)"""
+def ctrl_c_trials(workspace, ros_domain, tmp_path, trials: int) -> None:
+    """SIGINT to ``ros2 launch`` mid-flight, ``trials`` times: every node ends on launch's own
+    SIGINT (no SIGTERM, no SIGKILL after launch's 5 s), and the bag is closed and scored as
+    incomplete, its end report saying 'interrupted'."""
     need_ros2()
     from hfv_control.io.bag import score_bag
-    for trial in range(2):
+    for trial in range(trials):
         bag, log = tmp_path / f"bag{trial}", tmp_path / f"launch{trial}.log"
         pr = workspace.start("ros2", "launch", "hfv_control", "hfv_sim.launch.py", f"bag:={bag}", "duration_s:=60",
                              log=log, ROS_DOMAIN_ID=ros_domain)
@@ -124,3 +124,14 @@ def test_ctrl_c_ends_every_node_within_the_grace_and_the_bag_is_readable(workspa
         res = score_bag(bag)
         assert not res["complete"] and res["status"] == "interrupted", res
         assert res["ends_at_s"] > 0.0
+
+
+def test_ctrl_c_ends_every_node_within_the_grace_and_the_bag_is_readable(workspace, ros_domain, tmp_path):
+    ctrl_c_trials(workspace, ros_domain, tmp_path, 2)
+
+
+@pytest.mark.soak
+@pytest.mark.timeout(1800)
+def test_ctrl_c_twenty_times(workspace, ros_domain, tmp_path):
+    """The same, 20 of 20 trials (make soak)."""
+    ctrl_c_trials(workspace, ros_domain, tmp_path, 20)
