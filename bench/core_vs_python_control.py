@@ -43,7 +43,7 @@ def python_control_system(p):
     g = h / (p["cascade.dhat_dot_tau_steps"] * h + h)
     phi, eps = np.asarray(p["observer.phi"]), p["observer.eps"]
     r1, r2 = np.asarray(p["adaptive.r1"]), p["adaptive.r2"]
-    lo, hi, t1max = p["adaptive.theta2_min"], p["adaptive.theta2_max"], p["adaptive.theta1_max"]
+    lo, hi, t1max = p["adaptive.theta2_min"], p["adaptive.theta2_max"], np.asarray(p["adaptive.theta1_max"])
     theta_c = np.radians(p["theta_c_deg"])
     # nominal closed loop of the cascade (u = kx x + ...): Am = A0 + B0 kx, P from Lyapunov
     kx = (np.array([0.0, -(wt + wq), -wq * wt]) - a0[1]) / b0[1]

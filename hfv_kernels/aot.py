@@ -65,6 +65,7 @@ EXPORTS: dict[str, str] = {
     "affine_batch": "a1 a2 a2 a2 a2 w1",
     "mrac_control_batch": "a2 a1 a2 a1 w1",
     "mrac_update_batch": "a1 w2 w1 w2 a2 a1 a1 a2",
+    "mrac_hedge_batch": "a1 w2 a1 a1",
     "indi_step_batch": "a1 f f w2 a2 a2 a2 a2 a1 a1 b w1",
     "scratch_sizes": "a2 a1 w1",
     "fly_serial": "a1c a3c a2c u1 a1c w3c w2c w2c",

@@ -490,9 +490,11 @@ def affine_batch(k, x, r, dhat, delta, out):
 
 
 # --- MRAC ---------------------------------------------------------------------------------------------
-#: cfg: A0^T (9), B0 (3), P B0 (3), r1 (3), r2, theta2 min, theta2 max, theta1 max, h
-M_A0T, M_B0, M_PB, M_R1, M_R2, M_LO, M_HI, M_T1MAX, M_H = 0, 9, 12, 15, 18, 19, 20, 21, 22
-M_SIZE = 23
+#: cfg: A0^T (9), B0 (3), P B0 (3), r1 (3), r2, theta2 min, theta2 max, the bound of each |theta1_i| (3),
+#: h, the sigma-modification rate (1/s), the e-modification gain, hedging on (0/1)
+M_A0T, M_B0, M_PB, M_R1, M_R2, M_LO, M_HI, M_T1MAX, M_H, M_SIGMA, M_EMOD, M_HEDGE = \
+    0, 9, 12, 15, 18, 19, 20, 21, 24, 25, 26, 27
+M_SIZE = 28
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -503,21 +505,47 @@ def mrac_control(theta1, theta2, x, u_ndi):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def mrac_update(cfg, theta1, theta2, xm, x, u_ndi, u_ndi_m, dhat):
-    """Euler step of Theta (then the projection) and of the reference model; returns Theta2."""
+    """Euler step of Theta (then the projection) and of the reference model; returns Theta2.
+
+    With ``s = B0^T P e1``, the leakage ``l = sigma + emod |s| R`` pulls Theta1 toward 0 and
+    Theta2 toward 1: ``Theta1_i += h (s x_i R1_i - l_i Theta1_i)``, ``Theta2 += h (R2 s u_ndi -
+    l_2 (Theta2 - 1))``. Without leakage (both gains 0) the leakage terms are not computed, so
+    the arithmetic is the unmodified law's."""
     h = cfg[M_H]
     sigma = (xm[0] - x[0]) * cfg[M_PB] + (xm[1] - x[1]) * cfg[M_PB + 1] + (xm[2] - x[2]) * cfg[M_PB + 2]
     hs = h * sigma
-    t1max = cfg[M_T1MAX]
+    leak, emod = cfg[M_SIGMA], cfg[M_EMOD]
+    leaky = leak != 0.0 or emod != 0.0
     for i in range(3):
         t1 = theta1[i] + hs * x[i] * cfg[M_R1 + i]
+        if leaky:
+            t1 = t1 - h * (leak + emod * abs(sigma) * cfg[M_R1 + i]) * theta1[i]
+        t1max = cfg[M_T1MAX + i]
         theta1[i] = min(max(t1, -t1max), t1max)
-    theta2 = min(max(theta2 + (h * cfg[M_R2]) * sigma * u_ndi, cfg[M_LO]), cfg[M_HI])
+    t2 = theta2 + (h * cfg[M_R2]) * sigma * u_ndi
+    if leaky:
+        t2 = t2 - h * (leak + emod * abs(sigma) * cfg[M_R2]) * (theta2 - 1.0)
+    theta2 = min(max(t2, cfg[M_LO]), cfg[M_HI])
     x0, x1, x2 = xm[0], xm[1], xm[2]
     for i in range(3):
         xdot = (x0 * cfg[M_A0T + i] + x1 * cfg[M_A0T + 3 + i] + x2 * cfg[M_A0T + 6 + i]) \
             + u_ndi_m * cfg[M_B0 + i] + dhat[i]
         xm[i] = xm[i] + h * xdot
     return theta2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def mrac_hedge(cfg, xm, u, u_model):
+    """Pseudo-control hedging of the reference model's step just taken: ``xm -= h B0 (u -
+    u_model)``, the part of the command ``u`` the law's actuator model says was not flown
+    (``u_model``), so that the reference model is slowed as the vehicle is and the actuator's lag
+    is not read as a parameter error. Nothing is done when ``cfg`` does not hedge (hedging off,
+    or an ideal actuator model, where ``u_model`` is ``u``)."""
+    if cfg[M_HEDGE] == 0.0:
+        return
+    hedge = cfg[M_H] * (u - u_model)
+    for i in range(3):
+        xm[i] = xm[i] - hedge * cfg[M_B0 + i]
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -530,6 +558,12 @@ def mrac_control_batch(theta1, theta2, x, u_ndi, out):
 def mrac_update_batch(cfg, theta1, theta2, xm, x, u_ndi, u_ndi_m, dhat):
     for n in range(x.shape[0]):
         theta2[n] = mrac_update(cfg, theta1[n], theta2[n], xm[n], x[n], u_ndi[n], u_ndi_m[n], dhat[n])
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def mrac_hedge_batch(cfg, xm, u, u_model):
+    for n in range(xm.shape[0]):
+        mrac_hedge(cfg, xm[n], u[n], u_model[n])
 
 
 # --- INDI ---------------------------------------------------------------------------------------------
@@ -663,11 +697,13 @@ def scratch_sizes(runs, law, out):
 def fly_one(flight, plant, run, key, law, rec, result, w):
     """One run of ``n`` plant steps (``n + 1`` control steps), the discrete scheme in order:
     the sensors, the observer's estimate, the law (and its adaptation), the law's model of the
-    actuator and the observer's update with it, the plant's actuator, the truth's RK4 step.
+    actuator (and the reference model's hedge) and the observer's update with it, the plant's
+    actuator, the truth's RK4 step.
 
     ``flight`` (F_*), ``plant`` (P_*), ``run`` (RUN_*), ``key`` (the run's noise key) and ``law``
     (L_*): what is flown; the law's model of the actuator (L_MODEL) is what the observer
-    integrates with and, with INDI's source MODEL, what INDI increments from. Records a row a
+    integrates with, what a hedging MRAC hedges its reference model with and, with INDI's source
+    MODEL, what INDI increments from. Records a row a
     step into ``rec`` (REC_*) when it has rows (``n + 1`` of them; none: no record); returns
     theta's metrics and the elevator activity in ``result`` (RESULT_SIZE). ``w``: scratch of at
     least the length :func:`scratch_layout` gives, the run's states (every one set here)."""
@@ -739,8 +775,11 @@ def fly_one(flight, plant, run, key, law, rec, result, w):
                 theta2 = mrac_update(mcfg, theta1, theta2, xm, xm_, u_ndi, u_ndi_m, dhat)
             else:
                 u = u_ndi
-        # step 3: the actuator the law assumes (the plant's own is flown below)
+        # step 3: the actuator the law assumes (the plant's own is flown below), and with it the
+        # reference model's hedge
         u_model = actuator_step(model_cfg, mst, u)
+        if adaptive:
+            mrac_hedge(mcfg, xm, u, u_model)
         # step 4: the observer integrates with the elevator the law assumes is flown
         if use_obs:
             observer_update(ocfg, z, ups, xm_, u_model)

@@ -75,6 +75,13 @@ class ControllerBase:
         self.delta = np.zeros_like(self.delta)
         self.dhat_prev = np.array(np.broadcast_to(dhat, self.delta.shape), dtype=float)
 
+    def hedge(self, u: np.ndarray, u_model: np.ndarray) -> None:
+        """After :meth:`step` returned ``u``: the adaptive laws hedge their reference model with
+        what the law's actuator model flies for it, ``u_model`` (docs/design.md section 3; nothing
+        for the other laws, or with hedging off)."""
+        if self.mrac is not None:
+            self.mrac.hedge(u, u_model)
+
     def adaptation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(Theta1, Theta2, xm)``; the neutral values for non-adaptive laws."""
         if self.mrac is None:

@@ -56,9 +56,12 @@ class Controller(ControllerBase):
                 pm = PAPER_P
             else:
                 pm = lyapunov_p(self.am, p["adaptive.q0"])
+            # an ideal model flies every command as it is: nothing to hedge
+            hedging = p["adaptive.hedging"] and actuator_model(p, period_ns(p["control_rate_hz"])).active
             self.mrac = MRAC(a0, b0, self.h, pm, r1=p["adaptive.r1"], r2=p["adaptive.r2"],
                              theta2_bounds=(p["adaptive.theta2_min"], p["adaptive.theta2_max"]),
-                             theta1_max=p["adaptive.theta1_max"])
+                             theta1_max=p["adaptive.theta1_max"], sigma=p["adaptive.sigma"],
+                             emod=p["adaptive.emod"], hedging=hedging)
         self.reset(np.zeros(3))
 
     def step(self, x: np.ndarray, r: np.ndarray, dhat: np.ndarray) -> np.ndarray:
@@ -105,7 +108,8 @@ class Law:
 
     The observer integrates its model with the elevator the law assumes is flown: its
     commands through :func:`actuator_model` (by default the plant's actuator, the same
-    parameters), so that a saturated elevator is not read as a disturbance.
+    parameters), so that a saturated elevator is not read as a disturbance; the adaptive laws
+    hedge their reference model with the same elevator.
     """
 
     def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
@@ -141,6 +145,7 @@ class Law:
         else:
             u = self.controller.step(x, r, self.dhat)
         self.u_model = self.actuator.fly(u)
+        self.controller.hedge(u, self.u_model)
         if self.observer is not None:
             self.observer.update(x, self.u_model)
         return u

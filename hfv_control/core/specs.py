@@ -36,7 +36,19 @@ LAW_SPECS = (
               choices=("auto", "lyapunov", "paper")),
     ParamSpec("adaptive.theta2_min", "double", 0.5, "", "projection: lower bound of Theta2", 0.0, 1.0),
     ParamSpec("adaptive.theta2_max", "double", 2.0, "", "projection: upper bound of Theta2", 1.0, 100.0),
-    ParamSpec("adaptive.theta1_max", "double", 1.0, "", "projection: bound of each |Theta1_i|", 0.0, 100.0),
+    ParamSpec("adaptive.theta1_max", "double_array", (1.0, 1.0, 1.0), "",
+              "projection: bound of each |Theta1_i| (alpha, q, theta; one number bounds all three)", 0.0, 100.0,
+              length=3),
+    ParamSpec("adaptive.hedging", "bool", True, "",
+              "pseudo-control hedging: the reference model is driven without the part of the command the"
+              " law's actuator model (model.actuator) says was not flown; no effect with an ideal model;"
+              " false flies the paper's law as printed"),
+    ParamSpec("adaptive.sigma", "double", 0.0, "1/s",
+              "sigma-modification: leakage rate of Theta1 toward 0 and Theta2 toward 1 (0: none, the paper's law)",
+              0.0, 1.0e4),
+    ParamSpec("adaptive.emod", "double", 0.0, "",
+              "e-modification: leakage R |B0^T P e1| of Theta1 toward 0 and Theta2 toward 1, times this gain"
+              " (0: none, the paper's law)", 0.0, 1.0e4),
 )
 
 OBSERVER_SPECS = (

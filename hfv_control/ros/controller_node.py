@@ -240,7 +240,7 @@ class ControllerNode(ParamNode):
             c.step(z, self.r, z, np.zeros(1), np.zeros(1))
         else:
             c.step(z, self.r, z)
-        actuator_model(self.p, self.h_ns).fly(np.zeros(1))
+        c.hedge(np.zeros(1), actuator_model(self.p, self.h_ns).fly(np.zeros(1)))
 
     def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
         self.pending = make_controller(self.p, *nominal_model(self.p))
@@ -388,6 +388,7 @@ class ControllerNode(ParamNode):
             if np.all(np.isfinite(u)):
                 self.u_good = u
                 self.u_model = self.model.fly(u)
+                self.ctrl.hedge(u, self.u_model)
             else:
                 self.diag.count("nonfinite_commands", f"law produced a non-finite command at {ns * 1e-9:.6f} s:"
                                 " holding the last good one", level=ERROR)

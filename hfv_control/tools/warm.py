@@ -30,9 +30,10 @@ def warm() -> float:
 
     t0 = time.perf_counter()
     for law in LAWS:
-        p = run_parameters("paper_harsh", law=law, sets={"duration_s": 0.01, "elevator_limit_deg": 1.0,
-                                                         "elevator_bandwidth_rad_s": 60.0, "elevator_delay_steps": 2,
-                                                         "sensor.noise_std": 1e-3, "sensor.delay_steps": 1})
+        p = run_parameters("paper_harsh", law=law, sets={
+            "duration_s": 0.01, "elevator_limit_deg": 1.0, "elevator_bandwidth_rad_s": 60.0,
+            "elevator_delay_steps": 2, "sensor.noise_std": 1e-3, "sensor.delay_steps": 1,
+            "adaptive.sigma": 1.0, "adaptive.emod": 0.5})
         simulate(p).score()  # the whole-flight kernel, the metrics
         simulate_batch([p, dict(p, seed=1)], record="theta", parallel=True)  # campaigns
         plant = build_plant(p)

@@ -86,10 +86,64 @@ def paper_disturbance(t, scale=1.0):
     return scale * np.array([0.05 * math.sin(0.1 * t), 0.1 * math.sin(t), 0.1 * math.sin(10.0 * t)])
 
 
+class ReferenceActuator:
+    """The elevator actuator of docs/design.md, written from the spec: the command of ``delay``
+    periods ago drives the servo ``delta'' = w^2 (c - delta) - 2 zeta w delta'`` over the period
+    (its exact map, the command held); the elevator flown is the position at the period's end,
+    at most ``rate h`` from the last one and inside the deflection limit (the servo's rate held
+    to the rate bound, and stopped against the deflection stop). ``prefix`` ``model.``: the
+    actuator the laws assume (``model.actuator: custom``)."""
+
+    def __init__(self, p, h, prefix=""):
+        from scipy.linalg import expm
+        self.limit = math.radians(p[prefix + "elevator_limit_deg"])
+        self.rate = math.radians(p[prefix + "elevator_rate_limit_deg_s"])
+        self.step_max = self.rate * h
+        self.line = [0.0] * int(p[prefix + "elevator_delay_steps"])
+        w, zeta = p[prefix + "elevator_bandwidth_rad_s"], p[prefix + "elevator_damping"]
+        self.servo = w > 0.0
+        if self.servo:
+            m = np.array([[0.0, 1.0, 0.0], [-w * w, -2.0 * zeta * w, w * w], [0.0, 0.0, 0.0]])
+            e = expm(m * h)  # [delta, delta', c] over one period, c held
+            self.ad, self.bd = e[:2, :2], e[:2, 2]
+        self.xi = np.zeros(2)
+        self.prev = 0.0
+
+    @classmethod
+    def of_law(cls, p, h):
+        """The actuator the laws assume (``model.actuator``); None for an ideal one."""
+        kind = p["model.actuator"]
+        return None if kind == "none" else cls(p, h, "model." if kind == "custom" else "")
+
+    def fly(self, u):
+        c = u
+        if self.line:
+            c = self.line.pop(0)
+            self.line.append(u)
+        v = c
+        if self.servo:
+            nxt = self.ad @ self.xi + self.bd * c
+            v = nxt[0]
+        if self.step_max > 0.0:
+            v = min(max(v, self.prev - self.step_max), self.prev + self.step_max)
+        if self.limit > 0.0:
+            v = min(max(v, -self.limit), self.limit)
+        if self.servo:
+            vel = nxt[1] if self.rate == 0.0 else min(max(nxt[1], -self.rate), self.rate)
+            if self.limit > 0.0 and v != nxt[0] and abs(v) >= self.limit:
+                vel = 0.0
+            self.xi = np.array([v, vel])
+        self.prev = v
+        return v
+
+
 def reference_run(p, n_steps):
     """docs/design.md section 3 literally, one run, for the laws of the spec.
 
-    Supports disturbance.profile paper/none (no phases), both observer forms, tanh.
+    Supports disturbance.profile paper/none (no phases), both observer forms, tanh, the
+    elevator actuator (:class:`ReferenceActuator`: the plant's, and the one the laws assume,
+    which the observer integrates with and the reference model is hedged with), the leakage
+    (sigma- and e-modification) and perfect sensors.
     Returns dict of arrays x (n+1,3), u, dhat, theta1, theta2, xm. Row k holds x_k,
     u_k, dhat_k and the adaptive state u_k was computed with (Theta_k, xm_k),
     which is the convention of the core's time series and of hfv/adaptation.
@@ -111,6 +165,10 @@ def reference_run(p, n_steps):
     k = p["literal.k"]
     phi, eps, form = np.array(p["observer.phi"]), p["observer.eps"], p["observer.form"]
     r1, r2 = np.array(p["adaptive.r1"]), p["adaptive.r2"]
+    t1max = np.array(p["adaptive.theta1_max"])
+    leak, emod = p["adaptive.sigma"], p["adaptive.emod"]
+    plant_actuator = ReferenceActuator(p, h)
+    model = ReferenceActuator.of_law(p, h)
     if inversion == "cascade":
         def u_ndi(xx, dh, de):
             return cascade_u(xx, r_, dh, de, a0, b0, wt, wq)
@@ -150,11 +208,16 @@ def reference_run(p, n_steps):
             u = th2 * un + th1 @ x
             e1 = xm - x
             sigma = b0 @ pm @ e1
-            th1 = np.clip(th1 + h * sigma * x * r1, -p["adaptive.theta1_max"], p["adaptive.theta1_max"])
-            th2 = min(max(th2 + h * r2 * sigma * un, p["adaptive.theta2_min"]), p["adaptive.theta2_max"])
-            xm_next = xm + h * (a0 @ xm + b0 * u_ndi(xm, dhat, delta) + dhat)
+            th1 = np.clip(th1 + h * (sigma * x * r1 - (leak + emod * abs(sigma) * r1) * th1), -t1max, t1max)
+            th2 = min(max(th2 + h * (r2 * sigma * un - (leak + emod * abs(sigma) * r2) * (th2 - 1.0)),
+                          p["adaptive.theta2_min"]), p["adaptive.theta2_max"])
         else:
             u = un
+        u_model = u if model is None else model.fly(u)  # what the law assumes is flown
+        if adaptive:
+            hedge = u - u_model if p["adaptive.hedging"] else 0.0
+            xm_next = xm + h * (a0 @ xm + b0 * (u_ndi(xm, dhat, delta) - hedge) + dhat)
+        else:
             xm_next = xm
         out["x"].append(x)
         out["u"].append(u)
@@ -164,9 +227,10 @@ def reference_run(p, n_steps):
         out["xm"].append(xm_k)
         xm = xm_next
         if observer:
-            zdot = b0 * u - ups + (a0 @ x if form == "standard" else 0.0)
+            zdot = b0 * u_model - ups + (a0 @ x if form == "standard" else 0.0)
             z = z + h * zdot
         d = paper_disturbance(t, scale)
         n_sub = p["physics_substeps"]
-        x = rk4(lambda xx: a @ xx + b * u + d, x, h / n_sub, n_sub)
+        u_fly = plant_actuator.fly(u)
+        x = rk4(lambda xx: a @ xx + b * u_fly + d, x, h / n_sub, n_sub)
     return {key: np.array(v) for key, v in out.items()}

@@ -295,14 +295,14 @@ def test_indi_from_the_flown_elevator_is_the_ndi_when_the_model_is_exact():
 
 def test_adaptation_final_explains_the_realistic_divergence(capsys):
     """Frozen at its start, the hybrid law keeps 22.7 ms of delay margin in paper_realistic; at the
-    Theta its flight ends with (the servo's lag swings Theta2 and Theta1) the loop is
+    Theta its flight ends with, unhedged (the servo's lag swings Theta2 and Theta1), the loop is
     unstable, which is why that flight diverges. In paper_harsh the final Theta keeps it stable."""
     assert cli.main(["--scenario", "paper_realistic", "--law", "hybrid", "--domain", "discrete",
                      "--json", "-"]) == 0
     start = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
     assert start["delay_margin_s"] == pytest.approx(22.74e-3, abs=0.01e-3)
     assert cli.main(["--scenario", "paper_realistic", "--law", "hybrid", "--domain", "discrete",
-                     "--adaptation", "final", "--json", "-"]) == 0
+                     "--set", "adaptive.hedging=false", "--adaptation", "final", "--json", "-"]) == 0
     final = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
     assert "unstable" in final["note"]
     assert cli.main(["--scenario", "paper_harsh", "--law", "hybrid", "--domain", "discrete",

@@ -138,6 +138,15 @@ SCHEME_CASES = [
                                "x0": [0.01, -0.02, 0.03], "observer.phi": [1.0, 3.0, 0.5]}),
     ("paper_ideal", "adaptive", {"adaptive.p_source": "paper", "aero.cz_de": 1e-4, "aero.cm_ad": -0.1}),
     ("paper_harsh", "hybrid", {"iy_ratio": 0.8}),  # the inertia fixed, not drawn
+    # behind a real actuator: hedged with the plant's (delay, servo, limits), with leakage
+    ("paper_harsh", "hybrid", {"elevator_bandwidth_rad_s": 60.0, "elevator_delay_steps": 5, "elevator_limit_deg": 25.0,
+                               "elevator_rate_limit_deg_s": 60.0, "adaptive.sigma": 20.0}),
+    ("paper_harsh", "adaptive", {"elevator_bandwidth_rad_s": 60.0, "adaptive.emod": 1.0,
+                                 "adaptive.theta1_max": [0.002, 0.001, 0.0005]}),  # the bounds reached
+    ("paper_harsh", "hybrid", {"elevator_bandwidth_rad_s": 60.0, "model.actuator": "custom",
+                               "model.elevator_bandwidth_rad_s": 40.0, "model.elevator_delay_steps": 2,
+                               "adaptive.sigma": 3.0, "adaptive.emod": 0.5}),
+    ("paper_harsh", "hybrid", {"elevator_bandwidth_rad_s": 60.0, "adaptive.hedging": False, "duration_s": 0.6}),
 ]
 
 

@@ -27,12 +27,19 @@ def test_schema_is_complete_for_the_issue():
         assert name in SCHEMA, name
 
 
+def test_theta1_max_takes_a_number_for_all_three():
+    p = SCHEMA.resolve({"adaptive.theta1_max": 0.25}, base=SCHEMA.defaults())
+    assert p["adaptive.theta1_max"] == (0.25, 0.25, 0.25)
+
+
 def test_spec_defaults_of_control_md():
     d = SCHEMA.defaults()
     assert d["cascade.w_theta"] == 2.0 and d["cascade.w_q"] == 20.0
     assert d["literal.k"] == (40.0, 0.6, 40.0)
     assert d["adaptive.r1"] == (0.5, 0.5, 0.5) and d["adaptive.r2"] == 20.0 and d["adaptive.q0"] == 10.0
-    assert (d["adaptive.theta2_min"], d["adaptive.theta2_max"], d["adaptive.theta1_max"]) == (0.5, 2.0, 1.0)
+    assert (d["adaptive.theta2_min"], d["adaptive.theta2_max"], d["adaptive.theta1_max"]) == (0.5, 2.0, (1.0,) * 3)
+    # the paper's law: no leakage; hedging on, which changes nothing behind its ideal actuator
+    assert d["adaptive.sigma"] == 0.0 and d["adaptive.emod"] == 0.0 and d["adaptive.hedging"] is True
     assert d["observer.phi"] == (2.0, 2.0, 2.0) and d["observer.eps"] == 0.01
     assert d["observer.form"] == "standard" and d["observer.switching"] == "tanh"
     assert d["cascade.dhat_dot_tau_steps"] == 2.0
