@@ -23,6 +23,7 @@ and :meth:`Law.step` takes ``qdot``.
 """
 from __future__ import annotations
 
+import warnings
 from typing import Any, Mapping
 
 import numpy as np
@@ -34,10 +35,17 @@ from hfv_control.core.base import LAWS, ControllerBase, reference_from_params  #
 from hfv_control.core.indi import IndiController
 from hfv_control.core.inversion import Cascade, PaperLiteral
 from hfv_control.core.observer import SlidingModeObserver
+from hfv_control.core.projection import BoxCheck, FrozenLoop, ProjectionWarning, check_box
 
 
 class Controller(ControllerBase):
-    """Step 2 of the scheme for the (non-incremental) laws; batched over N runs."""
+    """Step 2 of the scheme for the (non-incremental) laws; batched over N runs.
+
+    An adaptive law checks its projection box when it is built (:attr:`box`, a
+    :class:`~hfv_control.core.projection.BoxCheck`) and warns (:class:`ProjectionWarning`) when
+    the loop frozen at one of its corners is unstable: it still flies, since the paper's law
+    with the default box (|Theta1_i| <= 1) has such corners even behind an ideal actuator.
+    """
 
     def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
         super().__init__(p)
@@ -62,6 +70,9 @@ class Controller(ControllerBase):
                              theta2_bounds=(p["adaptive.theta2_min"], p["adaptive.theta2_max"]),
                              theta1_max=p["adaptive.theta1_max"], sigma=p["adaptive.sigma"],
                              emod=p["adaptive.emod"], hedging=hedging)
+            self.box = box_check(p, a0, b0, self)
+            if not self.box.stable:
+                warnings.warn(ProjectionWarning(box_warning(p, self.box)), stacklevel=2)
         self.reset(np.zeros(3))
 
     def step(self, x: np.ndarray, r: np.ndarray, dhat: np.ndarray) -> np.ndarray:
@@ -83,6 +94,27 @@ def make_controller(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
     if LAWS[p["law"]].inversion == "indi":
         return IndiController(p, a0, b0)
     return Controller(p, a0, b0)
+
+
+def frozen_loop(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray, controller: Controller) -> FrozenLoop:
+    """The discrete loop of the adaptive ``controller`` with its gains frozen, the scenario's
+    actuator, sensor delays and rate, on the law's model of the airframe (:mod:`hfv_control.core.projection`)."""
+    h_ns = period_ns(p["control_rate_hz"])
+    observer = observer_from_params(p, a0, b0).cfg if controller.uses_observer else None
+    return FrozenLoop(p, a0, b0, controller.inversion.k, controller.gain, observer, Actuator.from_params(p, h_ns),
+                      actuator_model(p, h_ns))
+
+
+def box_check(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray, controller: Controller) -> BoxCheck:
+    """:func:`frozen_loop` at every corner of the adaptive ``controller``'s projection box."""
+    return check_box(frozen_loop(p, a0, b0, controller), controller.mrac.theta1_max, controller.mrac.theta2_bounds)
+
+
+def box_warning(p: Mapping[str, Any], box: BoxCheck) -> str:
+    """One line: which corner of ``p``'s projection box is not frozen-stable."""
+    return (f"law {p['law']}: the projection box (adaptive.theta1_max, adaptive.theta2_min/max) is not"
+            f" frozen-stable with this actuator at {p['control_rate_hz']:g} Hz: at the corner {box.describe()};"
+            " the adaptation may drive the loop unstable before it reaches the bound")
 
 
 def actuator_model(p: Mapping[str, Any], h_ns: int) -> Actuator:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import warnings
 from typing import Any, Sequence
 
 import numpy as np
@@ -16,6 +17,9 @@ from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.base import LAWS
+from hfv_control.core.laws import make_controller
+from hfv_control.core.projection import ProjectionWarning
+from hfv_plant.model import nominal_model
 from hfv_control.io.report import fmt_num, write_json
 from hfv_control.sim import analysis
 from hfv_control.tools.common import add_scenario_arguments, console, parameters_from
@@ -61,6 +65,30 @@ def final_adaptation(p) -> tuple[tuple | None, str | None]:
     note = (f"{p['law']}: the offline flight diverged (theta's ess {how}): its final Theta is where the"
             f" projection held the adaptation as it departed") if diverged(theta_m) else None
     return theta, note
+
+
+def projection_box(p) -> dict[str, Any] | None:
+    """An adaptive law's projection box at its worst corner (the frozen loop with the scenario's
+    actuator and rate: :mod:`hfv_control.core.projection`), or None for a law that does not adapt."""
+    if not LAWS[p["law"]].adaptive:
+        return None
+    with warnings.catch_warnings():  # said in the report instead
+        warnings.simplefilter("ignore", ProjectionWarning)
+        box = make_controller(p, *nominal_model(p)).box
+    theta1, theta2, radius = box.worst
+    return {"stable": box.stable, "worst_theta1": list(theta1), "worst_theta2": theta2, "worst_radius": radius,
+            "theta1_max": list(p["adaptive.theta1_max"]),
+            "theta2_bounds": [p["adaptive.theta2_min"], p["adaptive.theta2_max"]]}
+
+
+def box_line(law: str, box: dict[str, Any]) -> str:
+    """The projection box's verdict and its worst corner, in one line."""
+    t1 = ", ".join(f"{v:+.4g}" for v in box["worst_theta1"])
+    lo, hi = box["theta2_bounds"]
+    verdict = "frozen-stable at every corner" if box["stable"] else "NOT frozen-stable"
+    return (f"projection box of {law} (|Theta1_i| <= [{', '.join(f'{v:g}' for v in box['theta1_max'])}],"
+            f" Theta2 in [{lo:g}, {hi:g}]): {verdict}; worst corner Theta1 = [{t1}],"
+            f" Theta2 = {box['worst_theta2']:g}: |z| = {box['worst_radius']:.6g}")
 
 
 def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
@@ -250,6 +278,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
     results: dict[str, dict[str, dict[str, Any]]] = {}
     loops: dict[str, dict[str, Any]] = {}
     notes: list[str] = []
+    boxes: list[str] = []
     try:
         if args.law != "all" and args.law not in LAWS:
             raise ParameterError(f"--law {args.law}: allowed one of {', '.join(LAWS)}, or all")
@@ -261,6 +290,11 @@ def _main(argv: Sequence[str] | None = None) -> int:
                 notes.append(note)
                 for d in domains:
                     results[law][d]["adaptation_note"] = note
+            box = projection_box(p)
+            if box is not None:  # likewise
+                boxes.append(box_line(law, box))
+                for d in domains:
+                    results[law][d]["projection_box"] = box
             if args.plot:
                 loops[law] = {d: analysis.build_loop(p, d, theta=theta).open_loop for d in domains
                               if "note" not in results[law][d]}
@@ -285,6 +319,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
         frozen = "Theta1 = 0, Theta2 = 1" if args.adaptation == "initial" else "Theta as the offline flight ends"
         print(f"scenario {args.scenario}: loop broken at the elevator, {frozen}")
         print(table(results))
+        for line in boxes:
+            print(line)
         for note in notes:
             print(f"note: {note}")
     return 0

@@ -7,20 +7,27 @@ import functools
 import math
 import os
 import sys
+import warnings
 from typing import Any, Callable
 
 from hfv_plant.schema import parse_assignment, parse_value
 
 from hfv_control.core.base import LAWS
+from hfv_control.core.projection import ProjectionWarning
 from hfv_control.sim.scenarios import SCENARIOS, run_parameters
 
 
 def console(main: Callable[..., int]) -> Callable[..., int]:
     """A tool's ``main``: its output cut short by a closed pipe (``hfv-sim ... | head -1``) ends
     it quietly with status 1, as a Unix tool ends, after its own clean-up (a bag closed) has run,
-    instead of a BrokenPipeError traceback."""
+    instead of a BrokenPipeError traceback; a law's :class:`ProjectionWarning` is one line on
+    stderr (``hfv_control: warning: ...``), once, not Python's file, line and source at every
+    place that builds the law."""
     @functools.wraps(main)
     def run(*args, **kwargs) -> int:
+        warnings.formatwarning = _format_warning
+        # once however many times the law is built; appended, so that a -W filter of the user's wins
+        warnings.filterwarnings("once", category=ProjectionWarning, append=True)
         try:
             return main(*args, **kwargs)
         except BrokenPipeError:
@@ -29,6 +36,15 @@ def console(main: Callable[..., int]) -> Callable[..., int]:
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's last flush too
             return 1
     return run
+
+
+_python_format = warnings.formatwarning
+
+
+def _format_warning(message, category, filename, lineno, line=None) -> str:
+    if issubclass(category, ProjectionWarning):
+        return f"hfv_control: warning: {message}\n"
+    return _python_format(message, category, filename, lineno, line)
 
 
 def _reader_gone(stream) -> bool:

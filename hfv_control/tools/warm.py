@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import sys
 import time
+import warnings
 
 import numpy as np
 
@@ -28,20 +29,24 @@ def warm() -> float:
     from hfv_plant.integrate import LinearRK4
     from hfv_plant.plant import PlantStepper, build_plant
 
+    from hfv_control.core.projection import ProjectionWarning
+
     t0 = time.perf_counter()
-    for law in LAWS:
-        p = run_parameters("paper_harsh", law=law, sets={
-            "duration_s": 0.01, "elevator_limit_deg": 1.0, "elevator_bandwidth_rad_s": 60.0,
-            "elevator_delay_steps": 2, "sensor.noise_std": 1e-3, "sensor.delay_steps": 1,
-            "adaptive.sigma": 1.0, "adaptive.emod": 0.5})
-        simulate(p).score()  # the whole-flight kernel, the metrics
-        simulate_batch([p, dict(p, seed=1)], record="theta", parallel=True)  # campaigns
-        plant = build_plant(p)
-        law_ = Law(p, plant.a0, plant.b0)  # the nodes' per-step path
-        x = np.zeros((1, 3))
-        law_.reset(x)
-        law_.step(x, reference_from_params(p), qdot=np.zeros(1), u_prev=np.zeros(1))
-        law_.step(x, reference_from_params(p), qdot=np.zeros(1), u_prev=None)
+    with warnings.catch_warnings():  # the boxes of these throwaway laws are not flown
+        warnings.simplefilter("ignore", ProjectionWarning)
+        for law in LAWS:
+            p = run_parameters("paper_harsh", law=law, sets={
+                "duration_s": 0.01, "elevator_limit_deg": 1.0, "elevator_bandwidth_rad_s": 60.0,
+                "elevator_delay_steps": 2, "sensor.noise_std": 1e-3, "sensor.delay_steps": 1,
+                "adaptive.sigma": 1.0, "adaptive.emod": 0.5})
+            simulate(p).score()  # the whole-flight kernel, the metrics
+            simulate_batch([p, dict(p, seed=1)], record="theta", parallel=True)  # campaigns
+            plant = build_plant(p)
+            law_ = Law(p, plant.a0, plant.b0)  # the nodes' per-step path
+            x = np.zeros((1, 3))
+            law_.reset(x)
+            law_.step(x, reference_from_params(p), qdot=np.zeros(1), u_prev=np.zeros(1))
+            law_.step(x, reference_from_params(p), qdot=np.zeros(1), u_prev=None)
     stepper = PlantStepper(plant, p)
     stepper.step(x, np.zeros(1), np.zeros((1, 3)))
     outputs(x, np.zeros(1), np.zeros((1, 3)), plant.a, plant.b, plant.vehicle)
