@@ -2,6 +2,10 @@
 # where each value comes from): a 60 rad/s, 0.7-damped servo inside +-25 deg and 60 deg/s,
 # a 5 ms transport delay; alpha, q, theta measured with noise and a 2 ms delay; the pitch
 # acceleration INDI uses as the gyro differentiated at 1 kHz (sqrt(2) 1.15e-3 rad/s / 1 ms).
+# The adaptive laws behind this actuator (docs/analysis.md, "Behind a real actuator"): the
+# reference model hedged with the law's actuator model (adaptive.hedging, on by default),
+# sigma-modification against the drift the sensor noise drives, and a projection box inside
+# which the loop frozen at any corner is stable with this actuator (hfv-analyze reports it).
 /**:
   ros__parameters:
     scenario: paper_realistic
@@ -23,3 +27,9 @@
       delay_steps: 2
       qdot_noise_std: 1.63
       qdot_delay_steps: 2
+    adaptive:
+      sigma: 20.0
+      emod: 0.0
+      theta1_max: [0.02, 0.002, 0.004]
+      theta2_min: 0.8
+      theta2_max: 1.25

@@ -294,17 +294,24 @@ def test_indi_from_the_flown_elevator_is_the_ndi_when_the_model_is_exact():
 
 
 def test_adaptation_final_explains_the_realistic_divergence(capsys):
-    """Frozen at its start, the hybrid law keeps 22.7 ms of delay margin in paper_realistic; at the
-    Theta its flight ends with, unhedged (the servo's lag swings Theta2 and Theta1), the loop is
-    unstable, which is why that flight diverges. In paper_harsh the final Theta keeps it stable."""
-    assert cli.main(["--scenario", "paper_realistic", "--law", "hybrid", "--domain", "discrete",
-                     "--json", "-"]) == 0
+    """Frozen at its start, the hybrid law keeps 22.7 ms of delay margin in paper_realistic. Flown
+    as the paper prints it (no hedging, no leakage, the box |Theta1_i| <= 1, Theta2 in [0.5, 2]),
+    the servo's lag swings Theta2 and Theta1 and at the Theta its flight ends with the loop is
+    unstable, which is why that flight diverges; with the scenario's hedging, leakage and box the
+    final loop keeps at least the 15 ms of delay margin issue 22 asks for. In paper_harsh the
+    final Theta keeps it stable."""
+    args = ["--scenario", "paper_realistic", "--law", "hybrid", "--domain", "discrete", "--json", "-"]
+    assert cli.main(args) == 0
     start = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
     assert start["delay_margin_s"] == pytest.approx(22.74e-3, abs=0.01e-3)
-    assert cli.main(["--scenario", "paper_realistic", "--law", "hybrid", "--domain", "discrete",
-                     "--set", "adaptive.hedging=false", "--adaptation", "final", "--json", "-"]) == 0
+    printed = ["--set", "adaptive.hedging=false", "--set", "adaptive.sigma=0", "--set", "adaptive.theta1_max=1",
+               "--set", "adaptive.theta2_min=0.5", "--set", "adaptive.theta2_max=2"]
+    assert cli.main(args + ["--adaptation", "final"] + printed) == 0
     final = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
     assert "unstable" in final["note"]
+    assert cli.main(args + ["--adaptation", "final"]) == 0
+    final = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
+    assert final["delay_margin_s"] >= 15e-3 and final["projection_box"]["stable"]
     assert cli.main(["--scenario", "paper_harsh", "--law", "hybrid", "--domain", "discrete",
                      "--adaptation", "final", "--json", "-"]) == 0
     harsh = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]

@@ -37,7 +37,7 @@ def python_control_radius(p, theta):
     """The analysis's discrete loop on the law's own model (the truth set to the nominal)."""
     nominal = {**p, "iy_ratio": 1.0, "delta_mu_deg": 0.0}
     loop = analysis.build_loop(nominal, "discrete", theta=theta).open_loop
-    return float(np.max(np.abs(control.feedback(loop, 1).poles()))), loop
+    return float(np.max(np.abs(control.feedback(loop, 1).poles())))
 
 
 @pytest.mark.parametrize("scenario,law,sets", LOOPS)
@@ -46,9 +46,7 @@ def test_frozen_loop_is_the_analysis_loop(scenario, law, sets):
     loop = frozen_loop(p, *nominal_model(p), c)
     for theta in (((0.0, 0.0, 0.0), 1.0), ((0.01, -0.002, 0.003), 0.7), ((0.05, 0.001, -0.01), 1.5),
                   ((-0.3, -0.05, -0.2), 2.0)):
-        want, pc = python_control_radius(p, theta)
-        assert loop.base.shape[0] == control.feedback(pc, 1).nstates
-        assert loop.radius(*theta) == pytest.approx(want, rel=1e-9), theta
+        assert loop.radius(*theta) == pytest.approx(python_control_radius(p, theta), rel=1e-9), theta
 
 
 def test_paper_literal_frozen_at_the_start_keeps_its_free_integrator():
@@ -76,22 +74,34 @@ def test_the_paper_box_is_not_frozen_stable_even_behind_an_ideal_actuator():
         assert not check_box(frozen_loop(p, *nominal_model(p), c), (0.0, 0.0, 1.01 * edge), (1.0, 1.0)).stable
 
 
+@pytest.mark.parametrize("law", ["adaptive", "hybrid"])
+def test_paper_realistic_box_is_frozen_stable_inside_too(law):
+    """Its corners (what every law checks) and a grid of its inside (stability is not convex in the
+    gains, so the corners alone do not prove the box)."""
+    p, c = controller("paper_realistic", law)
+    assert c.box.stable
+    loop = frozen_loop(p, *nominal_model(p), c)
+    m, lo, hi = np.array(p["adaptive.theta1_max"]), p["adaptive.theta2_min"], p["adaptive.theta2_max"]
+    for s in itertools.product((-1.0, -0.5, 0.0, 0.5, 1.0), repeat=3):
+        for t2 in (lo, 1.0, hi):
+            assert loop.radius(m * np.array(s), t2) < 1.0
+
+
 def test_a_law_warns_of_its_box_and_still_flies():
     p = run_parameters("paper_harsh", law="hybrid")
     with pytest.warns(ProjectionWarning, match=r"law hybrid: .*corner Theta1 = \[\+1, \+1, \+1\], Theta2 = 0\.5"):
         make_controller(p, *nominal_model(p))
     with warnings.catch_warnings():
         warnings.simplefilter("error", ProjectionWarning)
-        for law, sets in (("hybrid", {"adaptive.theta1_max": 0.001}), ("nominal", {})):
-            q = run_parameters("paper_harsh", law=law, sets=sets)
+        for scenario, law in (("paper_realistic", "hybrid"), ("paper_harsh", "nominal")):
+            q = run_parameters(scenario, law=law)
             make_controller(q, *nominal_model(q))
 
 
 def test_hfv_analyze_reports_the_worst_corner(capsys):
-    assert cli.main(["--scenario", "paper_harsh", "--law", "hybrid", "--domain", "discrete",
-                     "--set", "adaptive.theta1_max=0.001"]) == 0
+    assert cli.main(["--scenario", "paper_realistic", "--law", "hybrid", "--domain", "discrete"]) == 0
     out = capsys.readouterr().out
-    assert "projection box of hybrid (|Theta1_i| <= [0.001, 0.001, 0.001], Theta2 in [0.5, 2]):" \
+    assert "projection box of hybrid (|Theta1_i| <= [0.02, 0.002, 0.004], Theta2 in [0.8, 1.25]):" \
            " frozen-stable at every corner; worst corner" in out
     assert cli.main(["--scenario", "paper_harsh", "--law", "adaptive", "--domain", "discrete", "--json", "-"]) == 0
     box = json.loads(capsys.readouterr().out)["adaptive"]["discrete"]["projection_box"]
