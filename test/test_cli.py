@@ -102,14 +102,18 @@ def test_json_to_file_also_prints_the_report(capsys, monkeypatch, tmp_path):
 @pytest.mark.parametrize("sets", [[], ["--set", "model.actuator=custom", "--set", "elevator_delay_steps=7"]],
                          ids=["departed", "non-finite"])
 def test_a_departed_flight_reads_diverged_with_its_numbers_short(capsys, monkeypatch, sets):
-    """paper_realistic's hybrid flight departs (theta's ess about 3e13 rad); paper_ideal's hybrid with
+    """paper_realistic's hybrid flight flown as the paper prints the law (unhedged, no leakage, the
+    box |Theta1_i| <= 1) departs; paper_ideal's hybrid with
     7 periods of delay its model does not know goes non-finite. Each channel's ts cell reads
     'diverged' exactly when the core's ess is above 1 rad or missing, and no cell prints 17 digits;
     the demo's progress line prints the same flights (it once formatted a missing ess)."""
     from hfv_control.tools.demo import _line
 
     scenario = "paper_ideal" if sets else "paper_realistic"
-    argv = ["--scenario", scenario, "--law", "hybrid", *sets]
+    printed = [] if sets else ["--set", "adaptive.hedging=false", "--set", "adaptive.sigma=0",
+                               "--set", "adaptive.theta1_max=1", "--set", "adaptive.theta2_min=0.5",
+                               "--set", "adaptive.theta2_max=2"]
+    argv = ["--scenario", scenario, "--law", "hybrid", *sets, *printed]
     assert main_text(monkeypatch, argv) == 0
     out, _ = capsys.readouterr()
     score = simulate(cli.parameters_from_args(cli.build_parser().parse_args(argv))).score()
@@ -283,7 +287,8 @@ def test_console_script():
 def test_a_closed_pipe_ends_the_tool_quietly():
     """``hfv-sim ... | head -1``: the reader gone before the report, the tool ends with status 1 and
     no BrokenPipeError traceback (the read end is closed before the tool has even imported)."""
-    p = subprocess.Popen([str(HFV_SIM), "--scenario", "paper_ideal",
+    # nominal: the default law's projection box draws a warning (docs/analysis.md), not this test's business
+    p = subprocess.Popen([str(HFV_SIM), "--scenario", "paper_ideal", "--law", "nominal",
                           "--duration", "0.1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     p.stdout.close()
     _, err = p.communicate(timeout=120)
