@@ -8,8 +8,11 @@ Per law:
   nonlinear simulation (:mod:`hfv_control.sim.delay`);
 - the discrete margins again with paper_realistic's actuator and sensors in the loop;
 - paper_realistic flown: theta's metrics of seed 0, the share of ``runs`` flights (seeds
-  0..runs-1: inertia, and with it the noise realisation, drawn per seed) that settle, and the
-  elevator activity (RMS of the elevator flown and of its rate, mean over those flights).
+  0..runs-1: inertia, and with it the noise realisation, drawn per seed) that settle, that
+  diverge, and the elevator activity (RMS of the elevator flown and of its rate, mean over those
+  flights); for the adaptive laws also the delay margin of the loop frozen at the Theta seed 0's
+  flight ends with, and the same flights of the law as the paper prints it (:data:`AS_PRINTED`:
+  no hedging, no leakage, the default projection box) beside the scenario's own.
 """
 from __future__ import annotations
 
@@ -22,13 +25,47 @@ from hfv_kernels import K
 from hfv_plant.plant import period_ns
 
 from hfv_control.core.laws import LAWS
+from hfv_control.core.specs import SCHEMA
 from hfv_control.sim import analysis
 from hfv_control.sim.delay import first_unsettling_delay
-from hfv_control.sim.offline import simulate_batch
+from hfv_control.sim.offline import simulate, simulate_batch
 from hfv_control.sim.scenarios import run_parameters
 
 DESIGN = "paper_ideal"
 REALISTIC = "paper_realistic"
+#: The adaptive laws as the paper prints them: what paper_realistic sets for its actuator undone.
+AS_PRINTED = {"adaptive.hedging": False,
+              **{name: SCHEMA.defaults()[name] for name in ("adaptive.sigma", "adaptive.emod", "adaptive.theta1_max",
+                                                            "adaptive.theta2_min", "adaptive.theta2_max")}}
+
+
+def realistic_flights(law: str, runs: int, sets: Mapping[str, Any] = ()) -> dict[str, Any]:
+    """paper_realistic flown by ``law`` (with ``sets``), seeds 0..runs-1: seed 0's theta, the shares
+    that settle and diverge, the elevator activity and, adaptive laws, the final-Theta margin."""
+    real = run_parameters(REALISTIC, law=law, sets=dict(sets))
+    batch = simulate_batch([dict(real, seed=s) for s in range(runs)], record="theta")
+    res = batch.theta_results
+    out = {
+        "seed0": batch.theta_metrics(0).as_dict(),
+        "runs": runs,
+        "settle_rate": float(np.mean(res[:, K.R_SETTLED] == K.SETTLED)),
+        "diverge_rate": float(np.mean(np.isfinite(res[:, K.R_DEPARTED]))),
+        "u_rms_deg": _finite(np.degrees(np.mean(res[:, K.R_RMS_U]))),
+        "rate_rms_deg_s": _finite(np.degrees(np.mean(res[:, K.R_RMS_RATE]))),
+    }
+    if LAWS[law].adaptive:
+        out["final_margins"] = final_margins(real)
+    return out
+
+
+def final_margins(p: Mapping[str, Any]) -> dict[str, Any]:
+    """The discrete margins of ``p``'s loop frozen at the Theta its offline flight ends with (a note
+    instead when that Theta is not finite)."""
+    run = simulate(p)
+    theta1, theta2 = [float(v) for v in run.theta1[-1]], float(run.theta2[-1])
+    if not all(math.isfinite(v) for v in (*theta1, theta2)):
+        return {**dict.fromkeys(analysis.KEYS), "note": "the flight's final Theta is not finite"}
+    return {**analysis.analyze(p, "discrete", theta=(theta1, theta2)), "theta1": theta1, "theta2": theta2}
 
 
 def law_card(law: str, *, runs: int = 100, n_max: int = 400) -> dict[str, Any]:
@@ -42,17 +79,10 @@ def law_card(law: str, *, runs: int = 100, n_max: int = 400) -> dict[str, Any]:
         card["delay_note"] = None if n is not None else f"settles up to {n_max} periods at least"
     except ValueError as e:
         card["largest_settling_delay_s"], card["delay_note"] = None, str(e)
-    real = run_parameters(REALISTIC, law=law)
-    card["realistic_margins"] = analysis.analyze(real, "discrete")
-    batch = simulate_batch([dict(real, seed=s) for s in range(runs)], record="theta")
-    res = batch.theta_results
-    card["realistic"] = {
-        "seed0": batch.theta_metrics(0).as_dict(),
-        "runs": runs,
-        "settle_rate": float(np.mean(res[:, K.R_SETTLED] == K.SETTLED)),
-        "u_rms_deg": _finite(np.degrees(np.mean(res[:, K.R_RMS_U]))),
-        "rate_rms_deg_s": _finite(np.degrees(np.mean(res[:, K.R_RMS_RATE]))),
-    }
+    card["realistic_margins"] = analysis.analyze(run_parameters(REALISTIC, law=law), "discrete")
+    card["realistic"] = realistic_flights(law, runs)
+    if LAWS[law].adaptive:
+        card["realistic_as_printed"] = realistic_flights(law, runs, AS_PRINTED)
     return card
 
 
@@ -91,19 +121,27 @@ def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
     from hfv_plant.metrics import diverged
     head1 = ["law", "k range (cont)", "PM deg@rad/s (cont)", "DM ms (cont)", "k range (disc)",
              "PM deg@rad/s (disc)", "DM ms (disc)", "settles to ms", f"DM ms ({card['realistic_scenario']})"]
-    head2 = ["law", "theta ts s", "ess rad", "ov %", "settled", "u rms deg", "u' rms deg/s"]
+    head2 = ["law", "theta ts s", "ess rad", "ov %", "settled", "diverged", "u rms deg", "u' rms deg/s",
+             "DM ms (final Theta)"]
     rows1, rows2, notes = [], [], []
     for law, c in card["laws"].items():
         mc, md, mr = c["margins"]["continuous"], c["margins"]["discrete"], c["realistic_margins"]
         rows1.append([law, _gain(mc), _pm(mc), _ms(mc["delay_margin_s"]), _gain(md), _pm(md),
                       _ms(md["delay_margin_s"]), _ms(c["largest_settling_delay_s"]), _ms(mr["delay_margin_s"])])
-        r, s0 = c["realistic"], c["realistic"]["seed0"]
-        gone = diverged(s0)  # no ess or ov shown
-        rows2.append([law, fmt_ts(s0).removesuffix(" s"),
-                      "-" if gone else f"{s0['ess']:.2e}",
-                      "-" if gone or s0["ov_pct"] is None else f"{s0['ov_pct']:.2f}",
-                      f"{100 * r['settle_rate']:.0f} %", "-" if r["u_rms_deg"] is None else f"{r['u_rms_deg']:.3f}",
-                      "-" if r["rate_rms_deg_s"] is None else f"{r['rate_rms_deg_s']:.2f}"])
+        for label, r in ((law, c["realistic"]), (f"{law} (as printed)", c.get("realistic_as_printed"))):
+            if r is None:
+                continue
+            s0 = r["seed0"]
+            gone = diverged(s0)  # no ess or ov shown
+            final = r.get("final_margins")
+            rows2.append([label, fmt_ts(s0).removesuffix(" s"),
+                          "-" if gone else f"{s0['ess']:.2e}",
+                          "-" if gone or s0["ov_pct"] is None else f"{s0['ov_pct']:.2f}",
+                          f"{100 * r['settle_rate']:.0f} %", f"{100 * r['diverge_rate']:.0f} %",
+                          "-" if r["u_rms_deg"] is None else f"{r['u_rms_deg']:.3f}",
+                          "-" if r["rate_rms_deg_s"] is None else f"{r['rate_rms_deg_s']:.2f}",
+                          "-" if final is None else ("unstable" if "unstable" in (final.get("note") or "")
+                                                     else _ms(final["delay_margin_s"]))])
         said: dict[str, list[str]] = {}
         for where, m in (("continuous", mc), ("discrete", md), (card["realistic_scenario"], mr)):
             if m.get("note"):
@@ -115,8 +153,10 @@ def tables(card: Mapping[str, Any], *, markdown: bool = False) -> str:
            f" k: gain range, PM: phase margin at the crossover, DM: delay margin; 'settles to': the largest"
            f" transport delay up to which the nonlinear {card['design_scenario']} flight settles):",
            render(head1, rows1, left=(0,), markdown=markdown), "",
-           f"{card['realistic_scenario']} flown (seed 0; 'settled' over seeds 0..{card['runs'] - 1};"
-           f" elevator activity: mean over those flights):",
+           f"{card['realistic_scenario']} flown (seed 0; 'settled' and 'diverged' over seeds"
+           f" 0..{card['runs'] - 1}; elevator activity: mean over those flights; the adaptive laws' delay margin"
+           f" of the loop frozen at the Theta seed 0 ends with; 'as printed': the adaptive laws without hedging,"
+           f" leakage or the scenario's projection box):",
            render(head2, rows2, left=(0,), markdown=markdown)]
     if notes:
         out += ["", *notes]
