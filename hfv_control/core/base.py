@@ -11,7 +11,6 @@ from hfv_plant.plant import period_ns
 
 from hfv_kernels import K, rows
 from hfv_control.core.adaptive import MRAC
-from hfv_control.core.projection import BoxCheck
 
 
 @dataclass(frozen=True)
@@ -44,8 +43,6 @@ class ControllerBase:
     needs_qdot = False
     #: The adaptive laws' MRAC (None: no adaptation).
     mrac: MRAC | None = None
-    #: The adaptive laws' projection box, checked corner by corner (None: no adaptation).
-    box: BoxCheck | None = None
 
     def __init__(self, p: Mapping[str, Any]):
         self.spec = LAWS[p["law"]]

@@ -39,13 +39,7 @@ from hfv_control.core.projection import BoxCheck, FrozenLoop, ProjectionWarning,
 
 
 class Controller(ControllerBase):
-    """Step 2 of the scheme for the (non-incremental) laws; batched over N runs.
-
-    An adaptive law checks its projection box when it is built (:attr:`box`, a
-    :class:`~hfv_control.core.projection.BoxCheck`) and warns (:class:`ProjectionWarning`) when
-    the loop frozen at one of its corners is unstable: it still flies, since the paper's law
-    with the default box (|Theta1_i| <= 1) has such corners even behind an ideal actuator.
-    """
+    """Step 2 of the scheme for the (non-incremental) laws; batched over N runs."""
 
     def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
         super().__init__(p)
@@ -70,9 +64,6 @@ class Controller(ControllerBase):
                              theta2_bounds=(p["adaptive.theta2_min"], p["adaptive.theta2_max"]),
                              theta1_max=p["adaptive.theta1_max"], sigma=p["adaptive.sigma"],
                              emod=p["adaptive.emod"], hedging=hedging)
-            self.box = box_check(p, a0, b0, self)
-            if not self.box.stable:
-                warnings.warn(ProjectionWarning(box_warning(p, self.box)), stacklevel=2)
         self.reset(np.zeros(3))
 
     def step(self, x: np.ndarray, r: np.ndarray, dhat: np.ndarray) -> np.ndarray:
@@ -142,10 +133,23 @@ class Law:
     commands through :func:`actuator_model` (by default the plant's actuator, the same
     parameters), so that a saturated elevator is not read as a disturbance; the adaptive laws
     hedge their reference model with the same elevator.
+
+    An adaptive law checks its projection box when it is built (:attr:`box`, a
+    :class:`~hfv_control.core.projection.BoxCheck`: the whole loop's parameters are needed, the
+    observer's and the sensors' too) and warns (:class:`ProjectionWarning`) when the loop frozen
+    at one of its corners is unstable: it still flies, since the paper's law with the default
+    box (|Theta1_i| <= 1) has such corners even behind an ideal actuator.
     """
+
+    #: the projection box's corners, frozen (None: a law that does not adapt)
+    box: BoxCheck | None = None
 
     def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
         self.controller = make_controller(p, a0, b0)
+        if self.controller.mrac is not None:
+            self.box = box_check(p, a0, b0, self.controller)
+            if not self.box.stable:
+                warnings.warn(ProjectionWarning(box_warning(p, self.box)), stacklevel=2)
         self.needs_qdot = self.controller.needs_qdot
         self.u_source = p["indi.u_source"]
         self.observer = observer_from_params(p, a0, b0) if self.controller.uses_observer else None

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from typing import Any, Mapping
 
 import numpy as np
@@ -26,8 +25,7 @@ from hfv_plant.ros.spin import ReadyAnnouncer, run_node, warm_in_background
 from hfv_plant.ros.timers import wall_timer
 from hfv_plant.specs import ACTUATOR_SPECS, CONTROLLER_NODE_SPECS, LOOP_SPECS, RATE_SPECS
 
-from hfv_control.core.laws import actuator_model, box_warning, make_controller, reference_from_params
-from hfv_control.core.projection import ProjectionWarning
+from hfv_control.core.laws import actuator_model, make_controller, reference_from_params
 from hfv_control.core.specs import INDI_SPECS, LAW_SPECS, MODEL_SPECS, NODE_PARAMETERS, REFERENCE_SPECS
 
 SPECS = (VEHICLE_SPECS + AERO_SPECS + RATE_SPECS + REFERENCE_SPECS + LAW_SPECS + INDI_SPECS + LOOP_SPECS
@@ -178,7 +176,7 @@ class ControllerNode(ParamNode):
         self.fallback = False  # the observer fell silent: flying on without it until it is back
         self.estimate_ns = -1
         wall_timer(self, 0.05, self.check_estimate)
-        self.pending = self.ctrl = self.build(self.p)
+        self.pending = self.ctrl = make_controller(self.p, *nominal_model(self.p))
         self.h_ns = period_ns(self.p["control_rate_hz"])
         self.model = actuator_model(self.p, self.h_ns)  # indi.u_source model: what it assumes is flown
         self.u_model = np.zeros(1)
@@ -230,23 +228,13 @@ class ControllerNode(ParamNode):
         return False
 
     # -- parameters -----------------------------------------------------------------------------
-    def build(self, p: Mapping[str, Any], *, tell: bool = True):
-        """``p``'s controller; an adaptive law's projection box with a frozen-unstable corner is
-        logged (``tell``) as a warning of this node instead of Python's warning on stderr."""
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ProjectionWarning)
-            c = make_controller(p, *nominal_model(p))
-        if tell and c.box is not None and not c.box.stable:
-            self.get_logger().warning(box_warning(p, c.box))
-        return c
-
     def check_params(self, p: Mapping[str, Any]) -> None:
-        self.build(p, tell=False)  # raises LawError/ValueError: the set is refused
+        make_controller(p, *nominal_model(p))  # raises LawError/ValueError: the set is refused
 
     def warm(self) -> None:
         """The compiled kernels from numba's cache (or compiled) now, before ``ready``: one step of
         a throwaway copy of the law."""
-        c, z = self.build(self.p, tell=False), np.zeros((1, 3))
+        c, z = make_controller(self.p, *nominal_model(self.p)), np.zeros((1, 3))
         c.reset(z)
         if c.needs_qdot:
             c.step(z, self.r, z, np.zeros(1), np.zeros(1))
@@ -255,7 +243,7 @@ class ControllerNode(ParamNode):
         c.hedge(np.zeros(1), actuator_model(self.p, self.h_ns).fly(np.zeros(1)))
 
     def on_params_changed(self, old: Mapping[str, Any], changed: Mapping[str, Any]) -> None:
-        self.pending = self.build(self.p)
+        self.pending = make_controller(self.p, *nominal_model(self.p))
         model = actuator_model(self.p, self.h_ns)
         if model.state.shape == self.model.state.shape:  # the model's delay line and servo run on
             model.state = self.model.state

@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import warnings
 from typing import Any, Sequence
 
 import numpy as np
@@ -17,8 +16,7 @@ from hfv_plant.schema import ParameterError
 
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.base import LAWS
-from hfv_control.core.laws import make_controller
-from hfv_control.core.projection import ProjectionWarning
+from hfv_control.core.laws import box_check, make_controller
 from hfv_plant.model import nominal_model
 from hfv_control.io.report import fmt_num, write_json
 from hfv_control.sim import analysis
@@ -72,9 +70,8 @@ def projection_box(p) -> dict[str, Any] | None:
     actuator and rate: :mod:`hfv_control.core.projection`), or None for a law that does not adapt."""
     if not LAWS[p["law"]].adaptive:
         return None
-    with warnings.catch_warnings():  # said in the report instead
-        warnings.simplefilter("ignore", ProjectionWarning)
-        box = make_controller(p, *nominal_model(p)).box
+    a0, b0 = nominal_model(p)
+    box = box_check(p, a0, b0, make_controller(p, a0, b0))
     theta1, theta2, radius = box.worst
     return {"stable": box.stable, "worst_theta1": list(theta1), "worst_theta2": theta2, "worst_radius": radius,
             "theta1_max": list(p["adaptive.theta1_max"]),

@@ -166,13 +166,16 @@ def test_elevator_limits_fly_the_same_through_the_nodes_as_offline(ros_domain, l
 @pytest.mark.parametrize("law", ["hybrid", "indi_observer"])
 def test_lockstep_equals_offline_bit_for_bit_with_every_actuator_and_sensor_model_on(ros_domain, law):
     """Delay, servo and limits on the elevator; noise, bias and delay on the sensors and on qdot:
-    the nodes fly the offline numbers exactly (the noise is addressed by seed, step and channel)."""
+    the nodes fly the offline numbers exactly (the noise is addressed by seed, step and channel),
+    the adaptive law's hedged reference model and leaky gains included."""
     p = harsh(1.0, law=law, seed=3, elevator_limit_deg=5.0, elevator_rate_limit_deg_s=200.0, elevator_delay_steps=2,
               elevator_bandwidth_rad_s=150.0, **{"sensor.noise_std": [1e-4, 2e-4, 1e-4],
                                                   "sensor.bias": [1e-4, 0.0, -1e-4], "sensor.delay_steps": 1,
-                                                  "sensor.qdot_noise_std": 0.01, "sensor.qdot_delay_steps": 1})
+                                                  "sensor.qdot_noise_std": 0.01, "sensor.qdot_delay_steps": 1,
+                                                  "adaptive.sigma": 5.0, "adaptive.emod": 0.5})
     ref = simulate(p)
     ros = runner.run_in_process(p, timeout_s=120)
     assert not np.array_equal(ref.x_meas, ref.x), "the sensor models must be on in this test"
-    for name in ("x", "x_meas", "u", "dhat", "u_applied"):
+    names = ("x", "x_meas", "u", "dhat", "u_applied") + (("theta1", "theta2", "xm") if law == "hybrid" else ())
+    for name in names:
         np.testing.assert_array_equal(getattr(ros, name), getattr(ref, name), err_msg=name)

@@ -8,7 +8,7 @@ import control
 import numpy as np
 import pytest
 
-from hfv_control.core.laws import frozen_loop, make_controller
+from hfv_control.core.laws import Law, box_check, frozen_loop, make_controller
 from hfv_control.core.projection import ProjectionWarning, check_box
 from hfv_control.sim import analysis
 from hfv_control.sim.scenarios import run_parameters
@@ -31,6 +31,10 @@ LOOPS = [
 def controller(scenario, law, sets=None):
     p = run_parameters(scenario, law=law, sets=sets or {})
     return p, make_controller(p, *nominal_model(p))
+
+
+def box(p, c):
+    return box_check(p, *nominal_model(p), c)
 
 
 def python_control_radius(p, theta):
@@ -63,10 +67,11 @@ def test_the_paper_box_is_not_frozen_stable_even_behind_an_ideal_actuator():
     (w_q w_theta / B0[1] = 40 / 1619 rad per rad), an unstable loop with any actuator."""
     for law in ("adaptive", "hybrid"):
         p, c = controller("paper_ideal", law)
-        assert not c.box.stable
-        theta1, theta2, radius = c.box.worst
+        checked = box(p, c)
+        assert not checked.stable
+        theta1, theta2, radius = checked.worst
         assert theta1[2] == 1.0 and radius > 1.0
-        assert len(c.box.corners) == 16 and radius == max(c.box.radii)
+        assert len(checked.corners) == 16 and radius == max(checked.radii)
         # the cascade's theta gain bounds Theta1_theta: 1.01 of it already turns the static loop
         b1, wq, wt = nominal_model(p)[1][1], p["cascade.w_q"], p["cascade.w_theta"]
         edge = wq * wt / b1
@@ -79,7 +84,7 @@ def test_paper_realistic_box_is_frozen_stable_inside_too(law):
     """Its corners (what every law checks) and a grid of its inside (stability is not convex in the
     gains, so the corners alone do not prove the box)."""
     p, c = controller("paper_realistic", law)
-    assert c.box.stable
+    assert box(p, c).stable
     loop = frozen_loop(p, *nominal_model(p), c)
     m, lo, hi = np.array(p["adaptive.theta1_max"]), p["adaptive.theta2_min"], p["adaptive.theta2_max"]
     for s in itertools.product((-1.0, -0.5, 0.0, 0.5, 1.0), repeat=3):
@@ -90,12 +95,14 @@ def test_paper_realistic_box_is_frozen_stable_inside_too(law):
 def test_a_law_warns_of_its_box_and_still_flies():
     p = run_parameters("paper_harsh", law="hybrid")
     with pytest.warns(ProjectionWarning, match=r"law hybrid: .*corner Theta1 = \[\+1, \+1, \+1\], Theta2 = 0\.5"):
-        make_controller(p, *nominal_model(p))
+        law = Law(p, *nominal_model(p))
+    assert not law.box.stable
     with warnings.catch_warnings():
         warnings.simplefilter("error", ProjectionWarning)
-        for scenario, law in (("paper_realistic", "hybrid"), ("paper_harsh", "nominal")):
-            q = run_parameters(scenario, law=law)
-            make_controller(q, *nominal_model(q))
+        for scenario, name in (("paper_realistic", "hybrid"), ("paper_harsh", "nominal")):
+            q = run_parameters(scenario, law=name)
+            Law(q, *nominal_model(q))
+        make_controller(p, *nominal_model(p))  # the controller alone (the controller node) does not check
 
 
 def test_hfv_analyze_reports_the_worst_corner(capsys):
