@@ -12,10 +12,10 @@ The loop is the one the vehicle flies, linearised as :mod:`hfv_control.sim.analy
 linearises it in its discrete domain (the observer in its boundary layer, the limits off), on
 the law's own model of the airframe (``A0``, ``B0``): the law does not know the truth's
 inertia, so a box is judged by what the law knows. It is written here with numpy alone because
-every adaptive law checks its box when it is built, the nodes included, and python-control's
-import costs seconds; ``test/unit/test_projection.py`` checks it against the analysis's
-python-control loop. The reference model drives nothing while the gains are frozen, so hedging
-and leakage do not enter it.
+every flight's adaptive law checks its box when it is built (:class:`hfv_control.core.laws.Law`),
+campaigns and short tool runs included, and python-control's import costs seconds;
+``test/unit/test_projection.py`` checks it against the analysis's python-control loop. The
+reference model drives nothing while the gains are frozen, so hedging and leakage do not enter it.
 """
 from __future__ import annotations
 
