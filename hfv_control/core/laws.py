@@ -23,6 +23,7 @@ and :meth:`Law.step` takes ``qdot``.
 """
 from __future__ import annotations
 
+import warnings
 from typing import Any, Mapping
 
 import numpy as np
@@ -34,6 +35,7 @@ from hfv_control.core.base import LAWS, ControllerBase, reference_from_params  #
 from hfv_control.core.indi import IndiController
 from hfv_control.core.inversion import Cascade, PaperLiteral
 from hfv_control.core.observer import SlidingModeObserver
+from hfv_control.core.projection import BoxCheck, FrozenLoop, ProjectionWarning, check_box
 
 
 class Controller(ControllerBase):
@@ -56,9 +58,12 @@ class Controller(ControllerBase):
                 pm = PAPER_P
             else:
                 pm = lyapunov_p(self.am, p["adaptive.q0"])
+            # an ideal model flies every command as it is: nothing to hedge
+            hedging = p["adaptive.hedging"] and actuator_model(p, period_ns(p["control_rate_hz"])).active
             self.mrac = MRAC(a0, b0, self.h, pm, r1=p["adaptive.r1"], r2=p["adaptive.r2"],
                              theta2_bounds=(p["adaptive.theta2_min"], p["adaptive.theta2_max"]),
-                             theta1_max=p["adaptive.theta1_max"])
+                             theta1_max=p["adaptive.theta1_max"], sigma=p["adaptive.sigma"],
+                             emod=p["adaptive.emod"], hedging=hedging)
         self.reset(np.zeros(3))
 
     def step(self, x: np.ndarray, r: np.ndarray, dhat: np.ndarray) -> np.ndarray:
@@ -80,6 +85,27 @@ def make_controller(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
     if LAWS[p["law"]].inversion == "indi":
         return IndiController(p, a0, b0)
     return Controller(p, a0, b0)
+
+
+def frozen_loop(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray, controller: Controller) -> FrozenLoop:
+    """The discrete loop of the adaptive ``controller`` with its gains frozen, the scenario's
+    actuator, sensor delays and rate, on the law's model of the airframe (:mod:`hfv_control.core.projection`)."""
+    h_ns = period_ns(p["control_rate_hz"])
+    observer = observer_from_params(p, a0, b0).cfg if controller.uses_observer else None
+    return FrozenLoop(p, a0, b0, controller.inversion.k, controller.gain, observer, Actuator.from_params(p, h_ns),
+                      actuator_model(p, h_ns))
+
+
+def box_check(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray, controller: Controller) -> BoxCheck:
+    """:func:`frozen_loop` at every corner of the adaptive ``controller``'s projection box."""
+    return check_box(frozen_loop(p, a0, b0, controller), controller.mrac.theta1_max, controller.mrac.theta2_bounds)
+
+
+def box_warning(p: Mapping[str, Any], box: BoxCheck) -> str:
+    """One line: which corner of ``p``'s projection box is not frozen-stable."""
+    return (f"law {p['law']}: the projection box (adaptive.theta1_max, adaptive.theta2_min/max) is not"
+            f" frozen-stable with this actuator at {p['control_rate_hz']:g} Hz: at the corner {box.describe()};"
+            " the adaptation may drive the loop unstable before it reaches the bound")
 
 
 def actuator_model(p: Mapping[str, Any], h_ns: int) -> Actuator:
@@ -105,11 +131,25 @@ class Law:
 
     The observer integrates its model with the elevator the law assumes is flown: its
     commands through :func:`actuator_model` (by default the plant's actuator, the same
-    parameters), so that a saturated elevator is not read as a disturbance.
+    parameters), so that a saturated elevator is not read as a disturbance; the adaptive laws
+    hedge their reference model with the same elevator.
+
+    An adaptive law checks its projection box when it is built (:attr:`box`, a
+    :class:`~hfv_control.core.projection.BoxCheck`: the whole loop's parameters are needed, the
+    observer's and the sensors' too) and warns (:class:`ProjectionWarning`) when the loop frozen
+    at one of its corners is unstable: it still flies, since the paper's law with the default
+    box (|Theta1_i| <= 1) has such corners even behind an ideal actuator.
     """
+
+    #: the projection box's corners, frozen (None: a law that does not adapt)
+    box: BoxCheck | None = None
 
     def __init__(self, p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray):
         self.controller = make_controller(p, a0, b0)
+        if self.controller.mrac is not None:
+            self.box = box_check(p, a0, b0, self.controller)
+            if not self.box.stable:
+                warnings.warn(ProjectionWarning(box_warning(p, self.box)), stacklevel=2)
         self.needs_qdot = self.controller.needs_qdot
         self.u_source = p["indi.u_source"]
         self.observer = observer_from_params(p, a0, b0) if self.controller.uses_observer else None
@@ -141,6 +181,7 @@ class Law:
         else:
             u = self.controller.step(x, r, self.dhat)
         self.u_model = self.actuator.fly(u)
+        self.controller.hedge(u, self.u_model)
         if self.observer is not None:
             self.observer.update(x, self.u_model)
         return u

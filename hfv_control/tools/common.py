@@ -9,11 +9,13 @@ import math
 import os
 import re
 import sys
+import warnings
 from typing import Any, Callable
 
 from hfv_plant.schema import did_you_mean, parse_assignment, parse_value
 
 from hfv_control.core.base import LAWS
+from hfv_control.core.projection import ProjectionWarning
 from hfv_control.sim.scenarios import SCENARIOS, run_parameters
 
 
@@ -63,10 +65,15 @@ def console(prog: str) -> Callable[[Callable[..., int]], Callable[..., int]]:
     with its status; Ctrl-C (KeyboardInterrupt, or :class:`Interrupted` with a note) as
     ``<tool>: interrupted`` and status 130; its output cut short by a closed pipe (``hfv-sim ... |
     head -1``) quietly with status 1, as a Unix tool ends, after its own clean-up (a bag closed)
-    has run, instead of a BrokenPipeError traceback."""
+    has run, instead of a BrokenPipeError traceback. A law's :class:`ProjectionWarning` is one line
+    on stderr (``hfv_control: warning: ...``), once, not Python's file, line and source at every
+    place that builds the law."""
     def wrap(main: Callable[..., int]) -> Callable[..., int]:
         @functools.wraps(main)
         def run(*args, **kwargs) -> int:
+            warnings.formatwarning = _format_warning
+            # once however many times the law is built; appended, so that a -W filter of the user's wins
+            warnings.filterwarnings("once", category=ProjectionWarning, append=True)
             try:
                 return main(*args, **kwargs)
             except ToolError as e:
@@ -85,6 +92,15 @@ def console(prog: str) -> Callable[[Callable[..., int]], Callable[..., int]]:
                 return 1
         return run
     return wrap
+
+
+_python_format = warnings.formatwarning
+
+
+def _format_warning(message, category, filename, lineno, line=None) -> str:
+    if issubclass(category, ProjectionWarning):
+        return f"hfv_control: warning: {message}\n"
+    return _python_format(message, category, filename, lineno, line)
 
 
 def _reader_gone(stream) -> bool:
