@@ -27,15 +27,14 @@ demo: export ROS_DOMAIN_ID ?= 42
 demo: $(STAMP)
 	$(BIN)/hfv-demo
 
-# Everything (what CI runs): the tests on two workers (pytest-xdist), then the realtime ones alone,
-# since a neighbour on the other core would make them miss their rate. pytest's exit 5 (no test
-# collected) is a failure here, not a pass.
+# Everything (what CI runs), one test at a time: the realtime flights and the multi-process runs
+# need the machine's two cores to themselves (two pytest-xdist workers made them miss their rate
+# and starve each other's readers, for no shorter run). pytest's exit 5 (no test collected) is a
+# failure here, not a pass.
 test: $(STAMP)
 	$(BIN)/python -m hfv_control.tools.warm
-	$(BIN)/python -m pytest -q -n 2 -m "not realtime"; rc=$$?; \
-	$(BIN)/python -m pytest -q -m realtime; rc2=$$?; \
-	for r in $$rc $$rc2; do if [ $$r -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; done; \
-	[ $$rc -eq 0 ] && exit $$rc2 || exit $$rc
+	$(BIN)/python -m pytest -q; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 # The pure core alone (test/unit), never importing rclpy: seconds, for a change to the maths.
 test-fast: $(STAMP)

@@ -2,7 +2,9 @@
 
 Messages go out as the recorded bytes, in log-time (simulation-stamp) order, on the
 contract's relative names (so they land in the player's namespace): ``rate`` paces them at
-that factor of the recorded time, ``rate=None`` does not wait. The ``hfv/done`` and
+that factor of the recorded time, ``rate=None`` does not wait. The first goes out once every
+topic played has a reader and every node of the package reading one has announced ``hfv/ready``
+(its kernels loaded), at most ``wait_subscribers_s``. The ``hfv/done`` and
 ``/parameter_events`` records are not replayed: they describe the recorded flight, not the
 one being flown now.
 """
@@ -73,9 +75,21 @@ class Player(Node):
         self.pub_clock = self.create_publisher(M.msg_type(T.CLOCK), T.CLOCK.name, M.qos(REPLAY_QOS))
         self.i = 0
         self.clock = M.msg_type(T.CLOCK)()
+        self.ready: set[str] = set()  # the nodes that announced hfv/ready
+        M.subscription(self, T.READY, lambda m: self.ready.add(m.data), T.LATCHED_SUB)
 
     def matched(self, subscribers: int = 1) -> bool:
         return all(p.get_subscription_count() >= subscribers for p in self.pubs.values())
+
+    def unready(self) -> list[str]:
+        """The package's nodes reading what is played that have not announced ``hfv/ready`` (a
+        node of the package drops what comes before its kernels are loaded, then joins late)."""
+        ours = {"plant", "disturbance_injector", "observer", "controller", "recorder"}
+        readers = {i.node_name for p in self.pubs.values() for i in self.get_subscriptions_info_by_topic(p.topic_name)}
+        return sorted((readers & ours) - self.ready)
+
+    def readers_ready(self) -> bool:
+        return not self.unready()
 
     def publish_due(self, t0_wall: float) -> bool:
         """Publish every message due by now; False when all are out."""
@@ -111,8 +125,12 @@ def replay(path: str, *, rate: float | None = 1.0, topics=None, context=None, ex
         for n in extra_nodes:
             ex.add_node(n)
         deadline = time.monotonic() + wait_subscribers_s
-        while not player.matched() and time.monotonic() < deadline and not signals.stop_requested():
+        while not (player.matched() and player.readers_ready()) and time.monotonic() < deadline \
+                and not signals.stop_requested():
             ex.spin_once(timeout_sec=0.05)
+        if player.unready():
+            player.get_logger().warning(f"playing though {', '.join(player.unready())} never announced hfv/ready"
+                                        f" in {wait_subscribers_s:g} s: they may miss the first messages")
         t0 = time.monotonic()
         while not signals.stop_requested() and player.publish_due(t0):
             for _ in range(1 if rate is not None else 4):

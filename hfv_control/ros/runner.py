@@ -411,8 +411,11 @@ def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress
                         # published may still be queued here, behind a slower collector.
                         plant_exit.append(plant_exit[0] if plant_exit else time.monotonic())
                         if time.monotonic() - plant_exit[0] > 10.0:
+                            collector.unpack()
+                            gone = np.flatnonzero(np.isnan(collector.u))
                             raise RunError(f"the plant finished 10 s ago but the collector has only"
-                                           f" {collector.counts} of {collector.n} steps: messages were lost")
+                                           f" {collector.counts} of {collector.n} steps: messages were lost"
+                                           f" (commands of steps {gone[:5].tolist()}{' ...' if len(gone) > 5 else ''})")
                         continue
                     if collector.done is None or rc != 0:
                         raise RunError(f"node process '{name}' exited early (code {rc}): {procs.log_tail(name)}")

@@ -72,7 +72,7 @@ def test_a_campaign_into_a_pipe_prints_plain_lines():
     """``hfv-montecarlo --progress on`` with stderr a pipe (a log): lines, no carriage return;
     ``--progress auto`` leaves the log alone."""
     argv = [str(Path(sys.executable).parent / "hfv-montecarlo"), "--runs", "4", "--duration", "0.5",
-            "--laws", "hybrid", "--chunk-size", "2"]
+            "--laws", "nominal", "--chunk-size", "2"]  # a law with no projection box to warn of
     r = subprocess.run(argv + ["--progress", "on"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "\r" not in r.stderr
