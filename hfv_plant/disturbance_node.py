@@ -7,7 +7,7 @@ from hfv_plant.disturbance import DISTURBANCE_SPECS, disturbance_from_params
 from hfv_plant import topics as T
 from hfv_ros import messages as M
 from hfv_ros.params import ParamNode
-from hfv_ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
+from hfv_ros.spin import ReadyAnnouncer, ReadyBook, arrival, run_node, warm_in_background
 from hfv_plant.specs import LOOP_SPECS
 
 SPECS = DISTURBANCE_SPECS + LOOP_SPECS
@@ -21,7 +21,9 @@ class DisturbanceInjector(ParamNode):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, SPECS, **kwargs)
-        self.pub = M.LoopPublisher(self, T.DISTURBANCE, gate=self.p["mode"] == "lockstep")
+        self.book = ReadyBook(self)
+        self.pub = M.LoopPublisher(self, T.DISTURBANCE, gate=self.p["mode"] == "lockstep",
+                                   expect=self.book.expected_readers)
         self.sub = M.subscription(self, T.STATE, self.on_state, T.LOOP_SUB, raw=True)
         self.profile = disturbance_from_params(self.p)
         self.joined = False

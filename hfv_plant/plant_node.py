@@ -24,6 +24,8 @@ from array import array
 from typing import Any, Mapping
 
 import numpy as np
+
+from hfv_kernels import finite
 from rclpy.duration import Duration
 from rclpy.task import Future
 from std_msgs.msg import String
@@ -39,7 +41,7 @@ from hfv_ros.diagnostics import ERROR, OK, WARN
 from hfv_ros.environment import domain_id
 from hfv_ros.pacing import Pacer, percentiles_us
 from hfv_ros.params import ParamNode
-from hfv_ros.spin import run_node, warm_in_background
+from hfv_ros.spin import ReadyBook, ready_message, run_node, warm_in_background
 from hfv_ros.timers import wall_timer
 from hfv_plant.sensors import SENSOR_SPECS, Sensors
 from hfv_plant.specs import ACTUATOR_SPECS, LOOP_SPECS, PLANT_NODE_SPECS, RUN_SPECS, UNCERTAINTY_SPECS
@@ -59,6 +61,9 @@ SENT_RING = 4096
 #: How long a plant that refused to fly (a clash) stays in the graph, so that the other
 #: plant surely sees it and stops too.
 CONFLICT_LINGER_S = 3.0
+#: How long a clash other than a second plant is watched before it is acted on, for discovery to
+#: show its cause (a second flight's plant after its injector).
+CLASH_SETTLE_S = 0.5
 INPUTS = (T.ELEVATOR_CMD.name, T.DISTURBANCE.name)
 
 
@@ -103,7 +108,7 @@ class LockstepInputs(_HeldInputs):
             if topic not in self.ever_held:
                 twins = self.plant.second_publisher(topic)
                 if twins is not None:
-                    self.plant.finish("conflict", twins)
+                    self.plant.halt_for_conflict(twins)
                     return False
             self.plant.diag.count("stale_" + _short(topic), f"dropped {'stale' if not again else 'repeated'} {topic}"
                                   f" stamped {ns * 1e-9:.6f} s (now at {now_ns * 1e-9:.6f} s)")
@@ -283,19 +288,25 @@ class PlantNode(ParamNode):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, SPECS, **kwargs)
-        self.pub_state = M.LoopPublisher(self, T.STATE)
+        self.book = ReadyBook(self)  # who announced hfv/ready, reading what
+        self.clash_since: float | None = None  # a clash seen since (settled_clash)
+        self.clash_named: str | None = None
+        self.halted = False  # a conflict seen: no step more (halt_for_conflict)
+
+        def expect(topic: str) -> set[str]:  # the plant's flight waited for those it heard
+            return self.book.readers_among(topic, self.p["lockstep.wait_for"])
+        self.pub_state = M.LoopPublisher(self, T.STATE, expect=expect)
         #: the truth, published while the sensors are not ideal (else hfv/state is the truth)
-        self.pub_true = M.LoopPublisher(self, T.STATE_TRUE)
-        self.pub_out = M.LoopPublisher(self, T.OUTPUTS_TOPIC)
+        self.pub_true = M.LoopPublisher(self, T.STATE_TRUE, expect=expect)
+        self.pub_out = M.LoopPublisher(self, T.OUTPUTS_TOPIC, expect=expect)
+        self.pub_ready = M.publisher(self, T.READY)
         self.pub_clock = (M.publisher(self, T.CLOCK)
                           if self.p["publish_clock"] else None)
         self.pub_done = M.publisher(self, T.DONE)
         self.sensors = Sensors(self.p)
         self.sub_cmd = M.subscription(self, T.ELEVATOR_CMD, self.on_command, T.LOOP_SUB, raw=True)
         self.sub_dist = M.subscription(self, T.DISTURBANCE, self.on_disturbance, T.LOOP_SUB, raw=True)
-        M.subscription(self, T.READY, self.on_ready, T.LATCHED_SUB)
         M.subscription(self, T.COMMAND, self.on_tracked_command, T.LATCHED_SUB)
-        self.ready: set[str] = set()
         self.finished = Future()
         self.exit_code = 0
         self.running = False
@@ -352,9 +363,6 @@ class PlantNode(ParamNode):
         self.get_logger().info(f"parameters changed ({', '.join(changed)}): effective from the next step")
 
     # -- start -------------------------------------------------------------------------------
-    def on_ready(self, msg: String) -> None:
-        self.ready.add(msg.data)
-
     def on_tracked_command(self, msg: Vector3Stamped) -> None:
         v = msg.vector
         self.reference = np.array([v.x, v.y, v.z])
@@ -393,6 +401,22 @@ class PlantNode(ParamNode):
                         f" ROS_DOMAIN_ID")
         return None
 
+    def settled_clash(self) -> str | None:
+        """:meth:`clash` once it has held for :data:`CLASH_SETTLE_S` (at once for another
+        plant): discovery names a second flight's nodes one by one, and its plant may show
+        after its disturbance injector; the refusal then names the cause, not a symptom."""
+        clash = self.clash()
+        now = time.monotonic()
+        if clash is None:
+            self.clash_since = None
+            return None
+        if self.clash_since is None:
+            self.clash_since = now
+        if clash.startswith("another plant") or now - self.clash_since >= CLASH_SETTLE_S:
+            self.clash_named = clash
+            return clash
+        return None
+
     def publishers_of(self, name: str) -> list[str]:
         """The fully qualified node names of ``name``'s publishers, one per endpoint, leaving out
         those whose node discovery has not named yet (rmw says ``_NODE_NAME_UNKNOWN_`` for a
@@ -423,10 +447,10 @@ class PlantNode(ParamNode):
     def maybe_start(self) -> None:
         if self.running or not self.p["autostart"] or self.finished.done():
             return
-        if self.clash() is not None:  # refuse now: the other plant may leave before we are ready
+        if self.settled_clash() is not None:  # refuse now: the other plant may leave before we are ready
             self.start()
             return
-        waiting = [n for n in self.p["lockstep.wait_for"] if n not in self.ready]
+        waiting = [n for n in self.p["lockstep.wait_for"] if n not in self.book.heard]
         if waiting or not self.warmed.is_set() or not self.endpoints_matched():
             return
         self.start()
@@ -456,7 +480,7 @@ class PlantNode(ParamNode):
         self.running = True
         clash = self.clash()
         if clash is not None:
-            self.finish("conflict", clash)
+            self.finish("conflict", self.clash_named or clash)
             return
         self.get_logger().info(
             f"flight starts: {self.n_steps} steps of {self.h_ns} ns, Iy/Iy0 = {self.model.iy_ratio:.4f},"
@@ -467,6 +491,9 @@ class PlantNode(ParamNode):
                                priority=self.p["realtime.priority"], cpu=self.p["realtime.cpu"],
                                name="plant-realtime")
             self.get_logger().info(f"realtime loop: {self.target_rate_hz():g} steps a second, {self.pacer.prepare()}")
+        # Whom this flight waited for: the others' writers hold their first message until those
+        # reading it show in their graph (ReadyBook.expected_readers).
+        self.pub_ready.publish(ready_message(self, self.book.heard_among(self.p["lockstep.wait_for"])))
         self.publish_step(np.zeros(1), np.zeros((1, 3)))
         if self.pacer is not None:
             self.pace_timer = wall_timer(self, 0.001, self.start_pacing)
@@ -474,7 +501,8 @@ class PlantNode(ParamNode):
 
     def start_pacing(self) -> None:
         """Realtime: the loop's clock starts once state 0 has gone out (its publishers hold a first
-        message until they have matched every reader the graph knows, at most 2 s)."""
+        message until they have matched every reader the graph knows and those the flight waited
+        for, at most 2 s and 10 s)."""
         if self.pace_timer is None or any(pub.held for pub in (self.pub_state, self.pub_out, self.pub_true)):
             return
         self.pace_timer.cancel()
@@ -510,15 +538,31 @@ class PlantNode(ParamNode):
             return
         self.inputs.rejoined(T.DISTURBANCE.name)
         d = np.array([v])
-        if not np.all(np.isfinite(d)):
+        if not finite(d):
             self.diag.count("rejected_disturbances", f"rejected non-finite disturbance stamped {ns * 1e-9:.6f} s:"
                             " holding the last good one")
             d = self.d_last
         self.inputs.disturbance(ns, d)
 
     # -- stepping ----------------------------------------------------------------------------
+    def halt_for_conflict(self, symptom: str) -> None:
+        """A second publisher answered a step: fly no further step, and end the flight as a
+        conflict once discovery has had :data:`CLASH_SETTLE_S` to show its cause (a second
+        flight's plant: its injector answers our states too), else with ``symptom``."""
+        if self.halted:
+            return
+        self.halted = True
+
+        def settle() -> None:
+            self.destroy_timer(timer)
+            clash = self.clash()
+            self.finish("conflict", clash if clash is not None and clash.startswith("another plant") else symptom)
+        timer = wall_timer(self, CLASH_SETTLE_S, settle)
+
     def advance(self) -> None:
         """Lockstep: take step k if its inputs are in."""
+        if self.halted:
+            return
         taken = self.inputs.take()
         if taken is None:
             return
@@ -548,7 +592,7 @@ class PlantNode(ParamNode):
         self.u_applied_src_ns = self.u_src_ns
         x = self.stepper.step(self.x, u, d)
         t = (self.k + 1) * self.h_ns * 1e-9
-        if not np.all(np.isfinite(x)):
+        if not finite(x):
             self.finish("diverged", f"state became non-finite at t = {t:.6f} s; last good state {self.x[0].tolist()}")
             return
         if self.reference is not None and not abs(x[0, 2] - self.reference[2]) <= metrics.DIVERGED_RAD:
@@ -596,9 +640,11 @@ class PlantNode(ParamNode):
         """Watchdog: a clash with another plant, late or silent inputs."""
         if not self.running:
             return
-        clash = self.clash()
+        clash = self.settled_clash()
         if clash is not None:
             self.finish("conflict", clash)
+            return
+        if self.halted:  # a conflict is being named (halt_for_conflict)
             return
         self.inputs.watchdog()
         rate = self.pacer.achieved_rate_hz() if self.pacer is not None else None

@@ -138,7 +138,9 @@ REFERENCE = Topic("hfv/reference", VECTOR3_STAMPED, LOOP_PUB,
                   "optional command override: x = alpha_c, y = q_c, z = theta_c (rad)")
 COMMAND = Topic("hfv/command", VECTOR3_STAMPED, LATCHED_PUB,
                 "the command the controller tracks from the step in the stamp on (latched, on change)")
-READY = Topic("hfv/ready", STRING, LATCHED_PUB, "a node's name once its endpoints have matched (latched)")
+READY = Topic("hfv/ready", STRING, LATCHED_PUB,
+              "'<node> reads <topic> ...' once a node's endpoints have matched; the plant's, as its flight"
+              " starts, adds 'waits <node> ...' (latched)")
 DONE = Topic("hfv/done", STRING, LATCHED_PUB, "the plant's end-of-flight report, JSON (latched)")
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", LOOP_PUB, "simulation time t_k, for use_sim_time nodes")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS,

@@ -2,7 +2,7 @@
 and the loop's publishers (serialized bytes from the contract's writers)."""
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
@@ -57,19 +57,23 @@ def deserialize(b: bytes, type_name: str):
 
 class LoopPublisher:
     """A loop topic's publisher whose first message waits until it has matched every reader
-    the graph knows on its topic (at most ``timeout_s``).
+    the graph knows on its topic (at most ``timeout_s``) and, given ``expect``, every node
+    ``expect(topic)`` names (at most ``expect_timeout_s``; None: not known yet).
 
     The loop's topics are volatile: a sample published before the writer has matched a reader
     never reaches it. A reader's own match (what its node's ``ready`` says) does not mean the
-    writer has matched it yet, so a passive reader (the collector, a recorder) could miss the
-    first steps. Holding back only the first message costs nothing in lockstep (nothing moves
-    before it) and delays realtime's first step by at most ``timeout_s``; later readers (a
-    ``ros2 topic echo``) get current data from when they join. In realtime only the plant's
-    publishers gate (``gate=False`` for the others): there the flight moves on without an input
-    that is held back, and the plant's first state already waited for the graph.
+    writer has matched it yet, and the writer's graph may not show the reader yet either, so a
+    passive reader (the collector, a recorder) could miss the first steps. ``expect`` (the
+    readers :class:`~hfv_ros.spin.ReadyBook` knows the flight waited for) closes that gap.
+    Holding back only the first message costs nothing in lockstep (nothing moves before it)
+    and delays realtime's first step by at most ``timeout_s``; later readers (a ``ros2 topic
+    echo``) get current data from when they join. In realtime only the plant's publishers gate
+    (``gate=False`` for the others): there the flight moves on without an input that is held
+    back, and the plant's first state already waited for the graph.
     """
 
-    def __init__(self, node, topic: Topic, timeout_s: float = 2.0, poll_s: float = 0.005, gate: bool = True):
+    def __init__(self, node, topic: Topic, timeout_s: float = 2.0, poll_s: float = 0.005, gate: bool = True,
+                 expect: Callable[[str], set[str] | None] | None = None, expect_timeout_s: float = 10.0):
         import copy
         self._copy = copy.deepcopy
         self.node = node
@@ -80,6 +84,9 @@ class LoopPublisher:
         self.held: list = []
         self.deadline: float | None = None
         self.timeout_s = timeout_s
+        self.expect = expect
+        self.expect_timeout_s = expect_timeout_s
+        self.joining = False  # the first message is a later step's: a flight in progress is joined
         self.poll_s = poll_s
         self.timer = None
 
@@ -92,9 +99,22 @@ class LoopPublisher:
     def matched_all(self) -> bool:
         return self.pub.get_subscription_count() >= self.node.count_subscribers(self.topic_name)
 
+    def unmatched_expected(self) -> set[str] | None:
+        """The nodes ``expect`` names that the graph does not show reading this topic yet
+        (None: who to expect is not known yet)."""
+        if self.expect is None or self.joining:
+            return set()
+        expected = self.expect(self.topic_name)
+        if expected is None:
+            return None
+        return expected - {i.node_name for i in self.node.get_subscriptions_info_by_topic(self.topic_name)}
+
     def send(self, ns: int, values) -> None:
         """Publish this step's message: stamp ``ns``, ``values`` (a vector's x, y, z or a
-        layout's positions)."""
+        layout's positions). A first message past step 0 joins a flight in progress: whom its
+        start waited for is moot then (one of them may be gone)."""
+        if not self.open and not self.held:
+            self.joining = ns > 0
         self.publish(self.writer.encode(ns, values))
 
     def publish(self, msg) -> None:
@@ -111,8 +131,18 @@ class LoopPublisher:
 
     def _release(self) -> None:
         import time
-        if not (self.matched_all() or time.monotonic() > self.deadline):
+        missing = self.unmatched_expected()
+        late = time.monotonic() - self.deadline
+        if missing == set():
+            if not (self.matched_all() or late > 0):
+                return
+        elif late < self.expect_timeout_s - self.timeout_s:
             return
+        else:
+            self.node.get_logger().warning(
+                f"{self.topic_name}: the flight's first message goes out though"
+                f" {', '.join(sorted(missing)) if missing else 'the nodes the flight waited for'} did not show"
+                f" reading it within {self.expect_timeout_s:g} s: it may miss the first steps")
         self.open = True
         self.node.destroy_timer(self.timer)
         for m in self.held:

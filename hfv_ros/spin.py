@@ -12,7 +12,7 @@ import os
 import sys
 import threading
 import time
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -22,9 +22,9 @@ from std_msgs.msg import String
 
 from hfv_plant import ros_arguments as arguments
 from hfv_ros import environment, signals
-from hfv_ros.messages import publisher
+from hfv_ros.messages import publisher, subscription
 from hfv_ros.timers import wall_timer
-from hfv_plant.topics import READY
+from hfv_plant.topics import LATCHED_SUB, READY, STATE
 from hfv_plant.schema import ParameterError, Schema
 
 
@@ -97,12 +97,97 @@ def warm_logging() -> None:
     inspect.getframeinfo(inspect.currentframe())
 
 
+class Ready(NamedTuple):
+    """One ``hfv/ready`` announcement: ``<name> reads <topic> ... [waits <name> ...]``."""
+
+    name: str
+    reads: frozenset[str]  # the resolved topics the node reads
+    waits: tuple[str, ...] | None  # the plant's: the nodes its flight waited for
+
+    @classmethod
+    def parse(cls, text: str) -> "Ready":
+        name, *rest = text.split() or [""]
+        sections: dict[str, list[str]] = {"reads": []}
+        key = None
+        for token in rest:
+            if token in ("reads", "waits"):
+                key = token
+                sections.setdefault(key, [])
+            elif key is not None:
+                sections[key].append(token)
+        waits = sections.get("waits")
+        return cls(name, frozenset(sections["reads"]), None if waits is None else tuple(waits))
+
+    def text(self) -> str:
+        return " ".join([self.name] + (["reads", *sorted(self.reads)] if self.reads else [])
+                        + (["waits", *self.waits] if self.waits is not None else []))
+
+
+class ReadyBook:
+    """What ``hfv/ready`` has said: each announcing node's name and the topics it reads.
+
+    A lockstep flight's first message on a loop topic must reach every node the plant waited
+    for that reads the topic. Its writer cannot learn that from its own graph alone: discovery
+    is not symmetric, and a passive reader (the collector, a recorder) can have matched a
+    controller's writer while the controller's side has not seen the reader yet; a command
+    sent then is lost to it. The plant says whom its flight waited for (``waits``), each of
+    those says what it reads: :meth:`expected_readers` is then exact.
+    """
+
+    def __init__(self, node: Node):
+        self.node = node
+        self.heard: dict[str, Ready] = {}
+        self.sub = subscription(node, READY, self.on_ready, LATCHED_SUB)
+
+    def on_ready(self, msg: String) -> None:
+        ready = Ready.parse(msg.data)
+        self.heard[ready.name] = ready
+
+    def names(self) -> set[str]:
+        return set(self.heard)
+
+    def unannounced_state_publishers(self) -> set[str]:
+        """The nodes publishing the states and ``hfv/ready`` that have not announced yet (the
+        package's plant before its flight starts)."""
+        def nodes(topic: str) -> set[str]:
+            return {i.node_name for i in self.node.get_publishers_info_by_topic(topic)}
+        return (nodes(self.node.resolve_topic_name(STATE.name)) & nodes(self.sub.topic_name)) - set(self.heard)
+
+    def expected_readers(self, topic_name: str, waits: Sequence[str] | None = None) -> set[str] | None:
+        """The nodes a flight's first message on ``topic_name`` (resolved) must reach: those of
+        ``waits`` (default: the plant's announced ``waits``) that announced reading it. None while
+        that is not known yet: a waited-for node's announcement not heard, or the plant's, when
+        the node publishing the states publishes ``hfv/ready`` and has not announced yet (a
+        player, or a plant of your own that does not announce or announces no ``waits``, leaves
+        nothing to expect: the graph alone says who reads)."""
+        if waits is None:
+            plants = [r for r in self.heard.values() if r.waits is not None]
+            if plants:
+                waits = plants[0].waits
+            elif self.unannounced_state_publishers():
+                return None
+            else:
+                return set()
+        if any(n not in self.heard for n in waits):
+            return None
+        return self.readers_among(topic_name, waits)
+
+    def readers_among(self, topic_name: str, names: Sequence[str]) -> set[str]:
+        """Those of ``names`` that announced reading ``topic_name``."""
+        return {n for n in names if n in self.heard and topic_name in self.heard[n].reads}
+
+    def heard_among(self, names: Sequence[str]) -> list[str]:
+        return [n for n in names if n in self.heard]
+
+
 class ReadyAnnouncer:
-    """Announce ``<node name>`` on ``hfv/ready`` once this node's own endpoints match.
+    """Announce ``<node name> reads <topics>`` on ``hfv/ready`` once this node's own endpoints
+    match (the topics: those of the node's subscriptions then).
 
     Across processes a node cannot see whether the others' publishers matched it, so each
     one says so itself (latched: late joiners hear it). ``matched`` checks real matches
-    (``get_subscription_count`` / ``get_publisher_count``), not the graph.
+    (``get_subscription_count`` / ``get_publisher_count``), not the graph. The topics it reads
+    let the writers hold a flight's first message until they have it (:class:`ReadyBook`).
     """
 
     def __init__(self, node: Node, matched: Callable[[], bool], period_s: float = 0.02,
@@ -111,15 +196,23 @@ class ReadyAnnouncer:
         self.matched = matched
         self.warmed = warmed
         self.pub = publisher(node, READY)
-        self.msg = String(data=node.get_name())
         self.announced = False
         self.timer = wall_timer(node, period_s, self.poll)
 
     def poll(self) -> None:
         if (self.warmed is None or self.warmed.is_set()) and self.matched():
-            self.pub.publish(self.msg)
-            self.announced = True
+            self.announce()
             self.timer.cancel()
+
+    def announce(self) -> None:
+        self.pub.publish(ready_message(self.node))
+        self.announced = True
+
+
+def ready_message(node: Node, waits: Sequence[str] | None = None) -> String:
+    """``node``'s announcement: its name, the topics of its subscriptions, whom it waited for."""
+    return String(data=Ready(node.get_name(), frozenset(s.topic_name for s in node.subscriptions),
+                             None if waits is None else tuple(waits)).text())
 
 
 # --- main -------------------------------------------------------------------------------------

@@ -86,8 +86,10 @@ def test_ctrl_c_stops_a_parallel_demo_with_every_bag_readable(tmp_path, ros_doma
     assert proc.returncode == 130, err.decode()[-2000:]
     assert time.monotonic() - t0 < 20
     assert "interrupted: 0 of 3 runs done" in err.decode()
-    time.sleep(3)  # multiprocessing's resource tracker leaves last
-    left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    deadline = time.monotonic() + 15  # multiprocessing's resource tracker leaves last
+    while (left := subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()) \
+            and time.monotonic() < deadline:
+        time.sleep(0.2)
     assert left == [], f"processes left behind: {left}"
     bags = sorted(d.name for d in tmp_path.glob("*/*") if d.is_dir())
     assert bags == ["paper_harsh-hybrid", "paper_harsh-nominal"], bags  # the third never started

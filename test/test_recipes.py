@@ -27,8 +27,17 @@ from hfv_plant.schema import ParameterError, parse_value
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-TOOLS = {"hfv-sim", "hfv-score", "hfv-replay", "hfv-analyze", "hfv-montecarlo", "hfv-demo", "hfv-param"}
-NODES = {"plant", "disturbance_injector", "observer", "controller", "recorder"}
+
+
+def console_scripts() -> dict[str, str]:
+    """setup.py's ``CONSOLE_SCRIPTS``: name -> ``module:function``."""
+    tree = ast.parse((ROOT / "setup.py").read_text(encoding="utf-8"))
+    value = next(n.value for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == "CONSOLE_SCRIPTS")
+    return dict((part.strip() for part in line.split("=")) for line in ast.literal_eval(value))
+
+
+TOOLS = {name for name in console_scripts() if name.startswith("hfv-")}
+NODES = set(console_scripts()) - TOOLS
 
 
 def blocks(path: Path) -> list[tuple[int, str]]:
@@ -170,3 +179,10 @@ def test_the_replay_recipe_runs_as_written_and_the_estimate_is_the_recorded_one(
     m = re.search(r"max \|dhat - recorded\|: (\S+)", r.stdout)
     assert m is not None, r.stdout[-2000:] + r.stderr[-2000:]
     assert float(m.group(1)) <= 1e-9  # the observer's own arithmetic on the same inputs
+
+
+def test_the_tools_package_names_every_tool_setup_installs():
+    import hfv_control.tools
+    assert NODES == {"plant", "disturbance_injector", "observer", "controller", "recorder"}
+    missing = sorted(t for t in TOOLS if t not in hfv_control.tools.__doc__)
+    assert len(TOOLS) == 7 and not missing, f"hfv_control/tools/__init__.py does not name {missing}"

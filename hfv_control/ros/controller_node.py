@@ -15,13 +15,15 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hfv_kernels import finite
+
 from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS, nominal_model
 from hfv_plant.plant import period_ns
 from hfv_control import topics as T
 from hfv_ros import messages as M
 from hfv_ros.diagnostics import ERROR
 from hfv_ros.params import ParamNode
-from hfv_ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
+from hfv_ros.spin import ReadyAnnouncer, ReadyBook, arrival, run_node, warm_in_background
 from hfv_ros.timers import wall_timer
 from hfv_plant.specs import ACTUATOR_SPECS, LOOP_SPECS, RATE_SPECS
 
@@ -165,8 +167,10 @@ class ControllerNode(ParamNode):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, SPECS, **kwargs)
-        self.pub_cmd = M.LoopPublisher(self, T.ELEVATOR_CMD, gate=self.p["mode"] == "lockstep")
-        self.pub_adapt = M.LoopPublisher(self, T.ADAPTATION_TOPIC, gate=self.p["mode"] == "lockstep")
+        self.book = ReadyBook(self)  # who announced hfv/ready, reading what
+        lockstep = self.p["mode"] == "lockstep"
+        self.pub_cmd = M.LoopPublisher(self, T.ELEVATOR_CMD, gate=lockstep, expect=self.book.expected_readers)
+        self.pub_adapt = M.LoopPublisher(self, T.ADAPTATION_TOPIC, gate=lockstep, expect=self.book.expected_readers)
         self.pub_command = M.publisher(self, T.COMMAND)
         self.sub_state = M.subscription(self, T.STATE, self.on_state, T.LOOP_SUB, raw=True)
         self.sub_est = M.subscription(self, T.ESTIMATE, self.on_estimate, T.LOOP_SUB, raw=True)
@@ -193,10 +197,8 @@ class ControllerNode(ParamNode):
         self.dhat_latest = np.zeros((1, 3))
         self.zero = np.zeros((1, 3))
         self.msg_command = M.msg_type(T.COMMAND)()
-        self.heard_ready: set[str] = set()  # names announced on hfv/ready
         self.silent_since: float | None = None  # an estimate publisher seen that has not announced ready
         self.told_silent = False
-        M.subscription(self, T.READY, lambda m: self.heard_ready.add(m.data), T.LATCHED_SUB)
         self.warmed = warm_in_background(self, self.warm)
         self.ready = ReadyAnnouncer(self, self.endpoints_matched, warmed=self.warmed)
 
@@ -216,9 +218,9 @@ class ControllerNode(ParamNode):
         if not self.pending.uses_observer:
             return True
         observers = {i.node_name for i in self.get_publishers_info_by_topic(self.sub_est.topic_name)}
-        if observers and observers <= self.heard_ready:
+        if observers and observers <= self.book.names():
             return True
-        silent = sorted(observers - self.heard_ready)
+        silent = sorted(observers - self.book.names())
         if silent and self.silent_since is None:
             self.silent_since = time.monotonic()
         elif silent and not self.told_silent and time.monotonic() - self.silent_since > SILENT_WARN_S:
@@ -267,7 +269,7 @@ class ControllerNode(ParamNode):
     def on_reference(self, msg) -> None:
         v = msg.vector
         r = np.array([v.x, v.y, v.z])
-        if not np.all(np.isfinite(r)):
+        if not finite(r):
             self.diag.count("rejected_references", f"rejected non-finite reference {r.tolist()}")
             return
         self.r = r
@@ -311,7 +313,7 @@ class ControllerNode(ParamNode):
     def on_estimate(self, raw: bytes) -> None:
         ns, v = T.decode_vector3_stamped(raw)
         dhat = np.array([v])
-        if not np.all(np.isfinite(dhat)):
+        if not finite(dhat):
             self.diag.count("rejected_estimates", f"rejected non-finite estimate stamped {ns * 1e-9:.6f} s:"
                             " holding the last good one")
             dhat = self.dhat_latest
@@ -370,7 +372,7 @@ class ControllerNode(ParamNode):
     def step(self, ns: int, x: np.ndarray, dhat: np.ndarray, measured: tuple[float, float] | None) -> None:
         """``u_k``; ``measured`` = (qdot at t_k, the elevator flown before it) for the indi laws."""
         th1, th2, xm = self.ctrl.adaptation()  # Theta_k, xm_k: the values u_k uses
-        if np.all(np.isfinite(x)):
+        if finite(x):
             if self.ctrl.needs_qdot:
                 qdot, flown = measured
                 source = self.p["indi.u_source"]
@@ -379,7 +381,7 @@ class ControllerNode(ParamNode):
                 u = self.ctrl.step(x, self.r, dhat, np.array([qdot]), before)
             else:
                 u = self.ctrl.step(x, self.r, dhat)
-            if np.all(np.isfinite(u)):
+            if finite(u):
                 self.u_good = u
                 self.u_model = self.model.fly(u)
                 self.ctrl.hedge(u, self.u_model)

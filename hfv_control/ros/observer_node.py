@@ -14,12 +14,14 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hfv_kernels import finite
+
 from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS, nominal_model
 from hfv_plant.plant import period_ns
 from hfv_control import topics as T
 from hfv_ros import messages as M
 from hfv_ros.params import ParamNode
-from hfv_ros.spin import ReadyAnnouncer, arrival, run_node, warm_in_background
+from hfv_ros.spin import ReadyAnnouncer, ReadyBook, arrival, run_node, warm_in_background
 from hfv_ros.timers import wall_timer
 from hfv_plant.specs import ACTUATOR_SPECS, LOOP_SPECS, RATE_SPECS
 
@@ -136,7 +138,7 @@ class RealtimeSteps:
 
     def state(self, ns: int, x: np.ndarray) -> None:
         node = self.node
-        if not np.all(np.isfinite(x)):
+        if not finite(x):
             node.diag.count("rejected_states", f"rejected non-finite state stamped {ns * 1e-9:.6f} s")
             return
         newest = self.waiting[0] if self.waiting is not None else self.last_ns
@@ -209,7 +211,9 @@ class ObserverNode(ParamNode):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, SPECS, **kwargs)
-        self.pub = M.LoopPublisher(self, T.ESTIMATE, gate=self.p["mode"] == "lockstep")
+        self.book = ReadyBook(self)
+        self.pub = M.LoopPublisher(self, T.ESTIMATE, gate=self.p["mode"] == "lockstep",
+                                   expect=self.book.expected_readers)
         self.sub_state = M.subscription(self, T.STATE, self.on_state, T.LOOP_SUB, raw=True)
         self.sub_cmd = M.subscription(self, T.ELEVATOR_CMD, self.on_command, T.LOOP_SUB, raw=True)
         self.sub_out = M.subscription(self, T.OUTPUTS_TOPIC, self.on_outputs, T.LOOP_SUB, raw=True)
@@ -264,7 +268,7 @@ class ObserverNode(ParamNode):
     def on_state(self, raw: bytes) -> None:
         ns, v = T.decode_vector3_stamped(raw)
         x = np.array([v])
-        what = arrival(self, ns, self.start_ns is not None, self.warmed, finite=bool(np.all(np.isfinite(x))),
+        what = arrival(self, ns, self.start_ns is not None, self.warmed, finite=finite(x),
                        afresh="the observer starts afresh from this state")
         if what == "backlog":
             return
@@ -309,7 +313,7 @@ class ObserverNode(ParamNode):
 
     def estimate(self, ns: int, x: np.ndarray) -> None:
         """``dhat_k`` from ``x_k``, published (a non-finite state keeps the last estimate)."""
-        if np.all(np.isfinite(x)):
+        if finite(x):
             self.x_cur = x
             self.dhat = self.obs.estimate(x)
         else:

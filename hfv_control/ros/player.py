@@ -17,7 +17,7 @@ from rclpy.node import Node
 
 from hfv_control import topics as T
 from hfv_ros import environment, messages as M, signals
-from hfv_ros.spin import make_executor
+from hfv_ros.spin import ReadyBook, make_executor
 
 from hfv_control.io.bag import BagError, open_storage, read_bag
 
@@ -75,8 +75,7 @@ class Player(Node):
         self.pub_clock = self.create_publisher(M.msg_type(T.CLOCK), T.CLOCK.name, M.qos(REPLAY_QOS))
         self.i = 0
         self.clock = M.msg_type(T.CLOCK)()
-        self.ready: set[str] = set()  # the nodes that announced hfv/ready
-        M.subscription(self, T.READY, lambda m: self.ready.add(m.data), T.LATCHED_SUB)
+        self.book = ReadyBook(self)  # the nodes that announced hfv/ready
 
     def matched(self, subscribers: int = 1) -> bool:
         return all(p.get_subscription_count() >= subscribers for p in self.pubs.values())
@@ -86,7 +85,7 @@ class Player(Node):
         node of the package drops what comes before its kernels are loaded, then joins late)."""
         ours = {"plant", "disturbance_injector", "observer", "controller", "recorder"}
         readers = {i.node_name for p in self.pubs.values() for i in self.get_subscriptions_info_by_topic(p.topic_name)}
-        return sorted((readers & ours) - self.ready)
+        return sorted((readers & ours) - self.book.names())
 
     def readers_ready(self) -> bool:
         return not self.unready()

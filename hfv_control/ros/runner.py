@@ -304,8 +304,10 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
     from hfv_control.ros import controller_node, observer_node
     from hfv_plant import disturbance_node, plant_node
 
-    classes = {"plant": plant_node.PlantNode, "disturbance_injector": disturbance_node.DisturbanceInjector,
-               "observer": observer_node.ObserverNode, "controller": controller_node.ControllerNode}
+    # created in this order, their readers of a state are served in it: the controller's first, so
+    # that the command (the input a realtime step waits for longest) goes out before the others work
+    classes = {"plant": plant_node.PlantNode, "controller": controller_node.ControllerNode,
+               "disturbance_injector": disturbance_node.DisturbanceInjector, "observer": observer_node.ObserverNode}
     unknown = set(replace or ()) - set(classes)
     if unknown:
         raise ValueError(f"replace: unknown node(s) {', '.join(sorted(unknown))}: expected some of {', '.join(classes)}")

@@ -85,7 +85,7 @@ def test_every_node_executable_starts_and_stops_on_sigint(workspace, ros_domain)
                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
                                        start_new_session=True, cwd=workspace.root)
     try:
-        time.sleep(3.0)
+        _wait_for_nodes(set(NODES), ros_domain, timeout_s=60)  # up, their parameters declared
         for name, pr in procs.items():
             assert pr.poll() is None, f"{name} exited early ({pr.returncode}): {pr.stdout.read()[-1000:]}"
         for pr in procs.values():
@@ -99,3 +99,20 @@ def test_every_node_executable_starts_and_stops_on_sigint(workspace, ros_domain)
             if pr.poll() is None:
                 os.killpg(pr.pid, signal.SIGKILL)
                 pr.wait()
+
+
+def _wait_for_nodes(names: set[str], domain: int, timeout_s: float) -> None:
+    """Until every one of ``names`` is in the graph of ``domain`` (a probe node's view)."""
+    import rclpy
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx, args=[], domain_id=domain)
+    try:
+        probe = rclpy.create_node("colcon_probe", context=ctx, enable_rosout=False, start_parameter_services=False)
+        deadline = time.monotonic() + timeout_s
+        while not names <= {n for n, _ in probe.get_node_names_and_namespaces()}:
+            assert time.monotonic() < deadline, f"not in the graph after {timeout_s:g} s: {names}"
+            time.sleep(0.1)
+        probe.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

@@ -235,12 +235,20 @@ def test_a_second_flight_in_the_same_domain_refuses_and_the_first_stops(tmp_path
     naming the topic, the domain and the fix; the first stops with the same kind of message."""
     first = subprocess.Popen([str(BIN / "hfv-sim"), "--ros", "--duration", "30"], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)  # the first is flying
+    seen = []
+    deadline = time.monotonic() + 90
+    while not any("flight starts" in line for line in seen) and time.monotonic() < deadline:  # the first is flying
+        line = first.stderr.readline()
+        if not line:
+            break
+        seen.append(line)
+    assert any("flight starts" in line for line in seen), "".join(seen)
     t0 = time.monotonic()
     second = subprocess.run([str(BIN / "hfv-sim"), "--ros", "--duration", "30"], capture_output=True, text=True,
                             timeout=120)
     took = time.monotonic() - t0
     out1, err1 = first.communicate(timeout=120)
+    err1 = "".join(seen) + err1
     print(f"second flight refused after {took:.1f} s: {second.stderr.strip().splitlines()[-1]}")
     assert second.returncode != 0
     msg = [line for line in second.stderr.splitlines() if line.startswith("hfv-sim: error:")]

@@ -295,8 +295,9 @@ def test_the_shared_memory_a_killed_node_leaves_is_cleaned(ros_domain):
                              env=environment.configure(dict(os.environ)))
     try:
         assert child.stdout.readline().strip() == "up"
-        time.sleep(0.5)  # its transports open
-        files = _segments_locked_by(child.pid)
+        deadline = time.monotonic() + 10  # its transports open
+        while len(files := _segments_locked_by(child.pid)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert len(files) == 2, f"the node's segment and its lock in /dev/shm: {files}"
         assert environment.clean_shared_memory() is not None
         assert all(f.exists() for f in files), "a live process's segment is left alone"
