@@ -76,6 +76,8 @@ def python_control_system(p):
         xmn = xm + h * (a0 @ xm + b0 * unm + dhat)
         zn = z + h * (a0 @ x + b0 * u - ups)  # step 4
         w = b * u + d  # step 5: RK4, u and d held
+        # the baseline's own RK4, written out: a baseline must not call the code it is compared
+        # with (the core steps with hfv_plant.integrate.LinearRK4's map)
         for _ in range(sub):
             k1 = f(x, w)
             k2 = f(x + 0.5 * hs * k1, w)

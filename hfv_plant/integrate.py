@@ -1,22 +1,8 @@
-"""Fixed-step RK4 with zero-order-hold input (docs/design.md section 3, step 5)."""
+"""The truth's fixed-step RK4 with zero-order-hold input (docs/design.md section 3, step 5), as
+the exact linear map of its steps."""
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
-
-
-def rk4_zoh(f: Callable[[np.ndarray, np.ndarray], np.ndarray], x: np.ndarray, w: np.ndarray,
-            h: float, substeps: int) -> np.ndarray:
-    """Integrate ``xdot = f(x, w)`` over ``h`` in ``substeps`` RK4 steps, ``w`` held."""
-    hs = h / substeps
-    for _ in range(substeps):
-        k1 = f(x, w)
-        k2 = f(x + 0.5 * hs * k1, w)
-        k3 = f(x + 0.5 * hs * k2, w)
-        k4 = f(x + hs * k3, w)
-        x = x + hs / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return x
 
 
 class LinearRK4:
@@ -25,10 +11,12 @@ class LinearRK4:
     For a linear system each RK4 step is exactly the map ``x -> Phi x + Gamma w``
     with ``Phi = I + hA + (hA)^2/2 + (hA)^3/6 + (hA)^4/24`` and
     ``Gamma = h (I + hA/2 + (hA)^2/6 + (hA)^3/24)``; composing ``substeps`` of
-    them gives the same numbers as :func:`rk4_zoh` to rounding, at a fraction of
-    the cost. Works on batches ``x, w`` of shape (..., 3) sharing one ``A``, or,
-    when ``a`` is a stack (N, 3, 3) of per-run matrices, on ``x, w`` of shape
-    (N, 3) with run ``i`` stepped by its own matrices (:meth:`step`, the compiled map).
+    them gives the numbers of the four stages of each substep evaluated one after
+    another to rounding, at a fraction of the cost (test/unit/test_integrate.py
+    checks it against the spec reference's generic RK4). Works on batches ``x, w``
+    of shape (..., 3) sharing one ``A``, or, when ``a`` is a stack (N, 3, 3) of
+    per-run matrices, on ``x, w`` of shape (N, 3) with run ``i`` stepped by its own
+    matrices (:meth:`step`, the compiled map).
     """
 
     def __init__(self, a: np.ndarray, h: float, substeps: int):

@@ -130,13 +130,6 @@ def state_matrices(vehicle: Vehicle, aero: Aero, *, mu: float | None = None,
     return np.array([a0, a1, (0.0, 1.0, 0.0)]), np.array(b)
 
 
-def output_matrices(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``C`` (5x3) and ``D`` (5,) for ``y = [alphadot, alpha, q, theta, qdot]``."""
-    c = np.vstack([a[0], np.eye(3), a[1]])
-    dd = np.array([b[0], 0.0, 0.0, 0.0, b[1]])
-    return c, dd
-
-
 def nominal_model(p: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """``A0, B0``: what the controller and observer know of the vehicle (mu_ide, Iy0)."""
     return state_matrices(vehicle_from_params(p), aero_from_params(p))
@@ -150,8 +143,9 @@ def outputs(x: np.ndarray, u: np.ndarray, d: np.ndarray, a: np.ndarray, b: np.nd
     """Measured outputs ``[alphadot, alpha, q, theta, qdot, mu, Nys]``.
 
     The rates are the plant's true derivatives, disturbance included (what a rate sensor
-    would see): ``y = C x + D u + [d0, 0, 0, 0, d1]``; the compiled
-    :func:`hfv_kernels.step.outputs`, whose qdot is the one the incremental laws get offline.
+    would see): ``y = C x + D u + [d0, 0, 0, 0, d1]`` with C and D of docs/design.md section
+    1.3; the compiled :func:`hfv_kernels.step.outputs`, whose qdot is the one the incremental
+    laws get offline.
     Works on a batch: ``x``, ``d`` of shape (..., 3), ``u`` of shape (...).
     """
     from hfv_kernels import K as kernels, rows

@@ -75,11 +75,6 @@ class MRAC:
                              np.ascontiguousarray(u_ndi, dtype=float).reshape(-1), out)
         return out
 
-    def lyapunov(self, x: np.ndarray) -> np.ndarray:
-        """The error part ``e1^T P e1`` of the Lyapunov function."""
-        e1 = self.xm - x
-        return np.einsum("ij,jk,ik->i", e1, self.p, e1)
-
     def update(self, x: np.ndarray, u_ndi: np.ndarray, u_ndi_m: np.ndarray, dhat: np.ndarray) -> None:
         """Euler step of Theta (then projection) and of the reference model (in place)."""
         f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731

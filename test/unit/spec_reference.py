@@ -46,7 +46,17 @@ def spec_ab(p, mu_rad, iy=None):
     return a, bb
 
 
+def spec_cd(a, b):
+    """``C`` (5x3) and ``D`` (5,) of ``y = [alphadot, alpha, q, theta, qdot]`` as printed in
+    docs/design.md section 1.3: ``C = [A row 0; I3; A row 1]``, ``D = [B[0], 0, 0, 0, B[1]]``."""
+    c = np.vstack([a[0], np.eye(3), a[1]])
+    d = np.array([b[0], 0.0, 0.0, 0.0, b[1]])
+    return c, d
+
+
 def rk4(f, x, hs, n):
+    """``n`` classical four-stage Runge-Kutta steps of ``hs`` on ``xdot = f(x)`` (docs/design.md
+    section 3, step 5: the input and the disturbance held inside ``f``)."""
     for _ in range(n):
         k1 = f(x)
         k2 = f(x + 0.5 * hs * k1)

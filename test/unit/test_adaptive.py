@@ -68,8 +68,6 @@ def fly_matched(sign, seconds=10.0, iy_ratio=1.2):
         dt1 = mrac.theta1[0] - th1_star
         dt2 = mrac.theta2[0] - th2_star
         ve = float(e1 @ p @ e1)
-        if k % 250 == 0:
-            assert ve == pytest.approx(float(mrac.lyapunov(x)[0]), rel=1e-12, abs=1e-300)
         v_err.append(ve)
         v_full.append(ve + kk * (dt1 @ (dt1 / R1) + dt2 ** 2 / R2))
         e2.append(e1 @ e1)

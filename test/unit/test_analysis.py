@@ -12,8 +12,8 @@ from hfv_control.sim import analysis
 from hfv_control.sim.offline import simulate
 from hfv_control.sim.scenarios import run_parameters
 from hfv_control.tools import analyze as cli
-from hfv_plant.integrate import rk4_zoh
 from hfv_plant.plant import build_plant, period_ns
+from spec_reference import rk4
 
 LINEAR_LAWS = [law for law, spec in LAWS.items() if spec.inversion != "paper_literal"]
 FROZEN = {"adaptive.r1": [0.0, 0.0, 0.0], "adaptive.r2": 0.0}  # the simulator's MRAC held at Theta1 = 0, Theta2 = 1
@@ -104,7 +104,7 @@ def test_nominal_continuous_margins_by_hand():
 
 def test_nominal_discrete_poles_and_gain_bounds_from_rk4():
     """(b) The sampled loop's poles are eig(Phi + Gamma B kx), Phi and Gamma rebuilt from the
-    generic RK4 (hfv_plant.integrate.rk4_zoh) on the basis vectors; the gain bounds are where
+    spec reference's generic RK4 on the basis vectors; the gain bounds are where
     the spectral radius of Phi + k Gamma B kx crosses 1."""
     p = run_parameters("paper_ideal", law="nominal")
     plant = build_plant(p)
@@ -112,7 +112,8 @@ def test_nominal_discrete_poles_and_gain_bounds_from_rk4():
     h = period_ns(p["control_rate_hz"]) * 1e-9
 
     def step(x, w):
-        return rk4_zoh(lambda xx, ww: a @ xx + ww, x, w, h, p["physics_substeps"])
+        n = p["physics_substeps"]
+        return rk4(lambda xx: a @ xx + w, x, h / n, n)
 
     phi = np.column_stack([step(e, np.zeros(3)) for e in np.eye(3)])
     gam_b = step(np.zeros(3), b)

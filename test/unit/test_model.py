@@ -8,9 +8,9 @@ import pytest
 from hfv_control.sim.scenarios import run_parameters
 from hfv_control.core.specs import SCHEMA
 from hfv_plant.plant import BatchPlant, build_plant
-from hfv_plant.model import (Plant, aero_from_params, derivatives, inertia_draw, output_matrices, outputs,
-                             state_matrices, vehicle_from_params)
-from spec_reference import spec_ab, spec_derivatives
+from hfv_plant.model import (Plant, aero_from_params, derivatives, inertia_draw, outputs, state_matrices,
+                             vehicle_from_params)
+from spec_reference import spec_ab, spec_cd, spec_derivatives
 
 DEFAULTS = SCHEMA.defaults()
 
@@ -117,16 +117,11 @@ def test_plant_build_truth_and_nominal():
     assert plant.mu_true == pytest.approx(math.radians(-3.0))
 
 
-def test_output_matrices_and_outputs():
+def test_outputs_are_c_x_plus_d_u_and_the_derived_ones():
     p = dict(DEFAULTS, **{"aero.cz_de": 3e-4, "aero.cm_ad": -0.2, "vehicle.l_xs_m": 4.0})
     v, ae = model(p)
     a, b = state_matrices(v, ae, mu=math.radians(2.0), iy=1.1 * v.iy0)
-    c, dd = output_matrices(a, b)
-    assert c.shape == (5, 3) and dd.shape == (5,)
-    np.testing.assert_array_equal(c[0], a[0])
-    np.testing.assert_array_equal(c[1:4], np.eye(3))
-    np.testing.assert_array_equal(c[4], a[1])
-    np.testing.assert_array_equal(dd, [b[0], 0, 0, 0, b[1]])
+    c, dd = spec_cd(a, b)
 
     rng = np.random.default_rng(1)
     x = rng.normal(scale=0.05, size=(6, 3))
