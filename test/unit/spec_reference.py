@@ -76,13 +76,26 @@ def lyapunov_kron(am, q0):
     return vec_p.reshape(n, n, order="F")
 
 
-def cascade_u(x, r, dhat, delta, a0, b0, wt, wq, thetac_dot=0.0):
-    """docs/design.md section 2, line by line (theta mode)."""
+def pitch_acceleration_command(x, r, dhat, delta, wt, wq, thetac_dot=0.0):
+    """``nu`` of docs/design.md section 2.1, line by line (theta mode): the cascade's outer loop
+    and its pitch-acceleration command, which INDI shares (section 2.5)."""
     alpha, q, theta = x
     q_cmd = thetac_dot - wt * (theta - r[2]) - dhat[2]
     qdot_cmd = -wt * (q + dhat[2] - thetac_dot) - delta[2]
-    nu = qdot_cmd - wq * (q - q_cmd)
+    return qdot_cmd - wq * (q - q_cmd)
+
+
+def cascade_u(x, r, dhat, delta, a0, b0, wt, wq, thetac_dot=0.0):
+    """docs/design.md section 2.1, line by line (theta mode): ``nu`` through the q row of the
+    nominal model."""
+    nu = pitch_acceleration_command(x, r, dhat, delta, wt, wq, thetac_dot)
     return (nu - a0[1] @ x - dhat[1]) / b0[1]
+
+
+def dhat_derivative(delta, dhat, dhat_prev, h, tau):
+    """``delta_k`` of docs/design.md section 3, step 2: the backward difference of the estimate
+    through a first-order filter of time constant ``tau``."""
+    return delta + (h / (tau + h)) * ((dhat - dhat_prev) / h - delta)
 
 
 def literal_u(x, r, dhat, a0, b0, k):
@@ -147,21 +160,108 @@ class ReferenceActuator:
         return v
 
 
+class ReferenceIndi:
+    """The increment of docs/design.md section 2.5 (and hfv_control/core/indi.py's docstring),
+    written from the text: ``u_k = u_f,k + (nu_k - qdot_f,k) / B0[1]``, ``qdot_f`` and ``u_f``
+    the measured pitch acceleration and the previous input through the same first-order filter
+    ``a = h / (tau + h)``, started at the first samples (``u_{-1} = 0``); no filter (tau = 0):
+    ``u_f,k = u_{k-1}``, ``qdot_f,k = qdot_meas,k``. ``u_{k-1}`` is what :meth:`step` is given
+    (the elevator flown, or the law's model of it), else the last command."""
+
+    def __init__(self, p, b0, h):
+        self.wt, self.wq = p["cascade.w_theta"], p["cascade.w_q"]
+        self.b1 = b0[1]
+        tau = p["indi.filter_tau_s"]
+        self.a = h / (tau + h) if tau > 0.0 else None
+        self.u_prev = 0.0
+        self.qf = self.uf = None
+        #: nu of the last step
+        self.nu = None
+
+    def step(self, x, r, dhat, delta, qdot, before=None):
+        if before is not None:
+            self.u_prev = before
+        self.nu = pitch_acceleration_command(x, r, dhat, delta, self.wt, self.wq)
+        if self.a is None or self.qf is None:
+            self.qf, self.uf = qdot, self.u_prev
+        else:
+            self.qf = self.qf + self.a * (qdot - self.qf)
+            self.uf = self.uf + self.a * (self.u_prev - self.uf)
+        u = self.uf + (self.nu - self.qf) / self.b1
+        self.u_prev = u
+        return u
+
+
+MASK64 = (1 << 64) - 1
+
+
+def splitmix64(z):
+    """splitmix64's output for the state ``z`` (Steele, Lea and Flood, OOPSLA 2014; Vigna's
+    C reference, prng.di.unimi.it/splitmix64.c): the state advanced by the golden gamma, then
+    the two xor-shift-multiply rounds and a final xor-shift, in 64-bit unsigned arithmetic."""
+    z = (z + 0x9E3779B97F4A7C15) & MASK64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK64
+    return z ^ (z >> 31)
+
+
+def noise_key(seed):
+    """The sensor noise's key of run ``seed`` (hfv_plant/sensors.py: its own stream, not the
+    inertia draw's): ``seed`` times the golden gamma plus a fixed odd offset, modulo 2^64."""
+    return (seed * 0x9E3779B97F4A7C15 + 0x5EED5E0500000001) & MASK64
+
+
+def gauss(key, k, channel):
+    """The standard normal draw of (key, step ``k``, ``channel``) (docs/design.md section 3.1):
+    the hash of the key and the counter ``8 k + channel`` gives a base, splitmix64 of the base and
+    of the base + 1 two uniform doubles from their top 53 bits (the first in (0, 1], the second in
+    [0, 1)), and Box-Muller's cosine branch turns them into a normal."""
+    base = splitmix64(key ^ splitmix64((8 * k + channel) & MASK64))
+    u1 = ((splitmix64(base) >> 11) + 1) / 2.0 ** 53
+    u2 = (splitmix64((base + 1) & MASK64) >> 11) / 2.0 ** 53
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+class ReferenceSensors:
+    """What the sensors give (docs/design.md section 3.1), written from the spec: at step ``k``
+    ``y_k = x_{k-m} + b + std * w_k`` per channel and ``qdot_{k-mq} + std_q * w_q,k`` (``x_0``,
+    ``qdot_0`` before there is a delayed one), ``w`` the draws :func:`gauss` of channels 0-2
+    and 3. :meth:`measure` is called once a step, from step 0."""
+
+    def __init__(self, p):
+        self.std, self.bias = list(p["sensor.noise_std"]), list(p["sensor.bias"])
+        self.delay, self.qstd, self.qdelay = p["sensor.delay_steps"], p["sensor.qdot_noise_std"], \
+            p["sensor.qdot_delay_steps"]
+        self.key = noise_key(p["seed"])
+        self.xs, self.qs = [], []
+
+    def measure(self, k, x, qdot):
+        self.xs.append(np.array(x, float))
+        self.qs.append(float(qdot))
+        old = self.xs[max(k - self.delay, 0)]
+        y = np.array([old[i] + self.bias[i] + (self.std[i] * gauss(self.key, k, i) if self.std[i] else 0.0)
+                      for i in range(3)])
+        q = self.qs[max(k - self.qdelay, 0)]
+        return y, q + (self.qstd * gauss(self.key, k, 3) if self.qstd else 0.0)
+
+
 def reference_run(p, n_steps):
-    """docs/design.md section 3 literally, one run, for the laws of the spec.
+    """docs/design.md section 3 literally, one run, for every law of section 2.
 
     Supports disturbance.profile paper/none (no phases), both observer forms, tanh, the
     elevator actuator (:class:`ReferenceActuator`: the plant's, and the one the laws assume,
-    which the observer integrates with and the reference model is hedged with), the leakage
-    (sigma- and e-modification) and perfect sensors.
-    Returns dict of arrays x (n+1,3), u, dhat, theta1, theta2, xm. Row k holds x_k,
-    u_k, dhat_k and the adaptive state u_k was computed with (Theta_k, xm_k),
-    which is the convention of the core's time series and of hfv/adaptation.
+    which the observer integrates with, the reference model is hedged with and INDI may
+    increment from), the leakage (sigma- and e-modification), INDI (:class:`ReferenceIndi`,
+    every ``indi.u_source``) and the sensors (:class:`ReferenceSensors`: delays, bias, noise).
+    Returns dict of arrays x (n+1,3), x_meas, u, dhat, theta1, theta2, xm, and u_applied (n,).
+    Row k holds x_k, y_k, u_k, dhat_k and the adaptive state u_k was computed with (Theta_k,
+    xm_k), which is the convention of the core's time series and of hfv/adaptation; row k of
+    u_applied the elevator flown over period k.
     """
     law = p["law"]
-    inversion = "paper_literal" if law == "paper_literal" else "cascade"
+    inversion = {"paper_literal": "paper_literal", "indi": "indi", "indi_observer": "indi"}.get(law, "cascade")
     adaptive = law in ("adaptive", "hybrid", "paper_literal")
-    observer = law in ("hybrid", "paper_literal")
+    observer = law in ("hybrid", "paper_literal", "indi_observer")
     r_ = np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
     rng_r = np.random.default_rng(p["seed"]).random()
     iy = p["vehicle.iy0_kg_m2"] * (p["iy_ratio"] if p["iy_ratio"] > 0 else 1 + p["delta_iy"] * (2 * rng_r - 1))
@@ -179,16 +279,18 @@ def reference_run(p, n_steps):
     leak, emod = p["adaptive.sigma"], p["adaptive.emod"]
     plant_actuator = ReferenceActuator(p, h)
     model = ReferenceActuator.of_law(p, h)
-    if inversion == "cascade":
+    indi = ReferenceIndi(p, b0, h) if inversion == "indi" else None
+    sensors = ReferenceSensors(p)
+    if inversion == "paper_literal":
+        def u_ndi(xx, dh, de):
+            return literal_u(xx, r_, dh, a0, b0, k)
+        am = None
+    else:  # (the INDI laws do not adapt: neither is used for them)
         def u_ndi(xx, dh, de):
             return cascade_u(xx, r_, dh, de, a0, b0, wt, wq)
         # nominal closed loop: A0 + B0 * d u_ndi / dx
         am = a0 + np.outer(b0, [(u_ndi(e, np.zeros(3), np.zeros(3)) - u_ndi(np.zeros(3), np.zeros(3), np.zeros(3)))
                                 for e in np.eye(3)])
-    else:
-        def u_ndi(xx, dh, de):
-            return literal_u(xx, r_, dh, a0, b0, k)
-        am = None
     source = p["adaptive.p_source"]
     if source == "auto":
         source = "paper" if inversion == "paper_literal" else "lyapunov"
@@ -197,32 +299,39 @@ def reference_run(p, n_steps):
     scale = p["disturbance_scale"] if (profile == "paper" and p["disturbance.enabled"]) else 0.0
 
     x = np.array(p["x0"], float)
-    z = x.copy()
-    xm = x.copy()
     th1, th2 = np.zeros(3), 1.0
     dhat_prev, delta = np.zeros(3), np.zeros(3)
-    out = {key: [] for key in ("x", "u", "dhat", "theta1", "theta2", "xm")}
+    u_flown, u_model, d_held = 0.0, 0.0, np.zeros(3)  # over the period before t_0: nothing
+    out = {key: [] for key in ("x", "x_meas", "u", "dhat", "theta1", "theta2", "xm", "u_applied")}
     for kk in range(n_steps + 1):
         t = kk * h_ns * 1e-9
+        # what a rate sensor reads at t_k: the truth's qdot with the last period's inputs held
+        y, qdot = sensors.measure(kk, x, a[1] @ x + b[1] * u_flown + d_held[1])
+        if kk == 0:  # the observer and the reference model start at the first measurement
+            z, xm = y.copy(), y.copy()
         if observer:
-            s = x - z
+            s = y - z
             ups = -phi * np.tanh(s / eps)
-            dhat = -ups if form == "standard" else -(ups + a0 @ x)
+            dhat = -ups if form == "standard" else -(ups + a0 @ y)
         else:
             dhat = np.zeros(3)
-        delta = delta + (h / (tau + h)) * ((dhat - dhat_prev) / h - delta)
+        delta = dhat_derivative(delta, dhat, dhat_prev, h, tau)
         dhat_prev = dhat
-        un = u_ndi(x, dhat, delta)
         th1_k, th2_k, xm_k = th1, th2, xm
-        if adaptive:
-            u = th2 * un + th1 @ x
-            e1 = xm - x
-            sigma = b0 @ pm @ e1
-            th1 = np.clip(th1 + h * (sigma * x * r1 - (leak + emod * abs(sigma) * r1) * th1), -t1max, t1max)
-            th2 = min(max(th2 + h * (r2 * sigma * un - (leak + emod * abs(sigma) * r2) * (th2 - 1.0)),
-                          p["adaptive.theta2_min"]), p["adaptive.theta2_max"])
+        if indi is not None:
+            before = {"flown": u_flown, "model": u_model, "command": None}[p["indi.u_source"]]
+            u = indi.step(y, r_, dhat, delta, qdot, before)
         else:
-            u = un
+            un = u_ndi(y, dhat, delta)
+            if adaptive:
+                u = th2 * un + th1 @ y
+                e1 = xm - y
+                sigma = b0 @ pm @ e1
+                th1 = np.clip(th1 + h * (sigma * y * r1 - (leak + emod * abs(sigma) * r1) * th1), -t1max, t1max)
+                th2 = min(max(th2 + h * (r2 * sigma * un - (leak + emod * abs(sigma) * r2) * (th2 - 1.0)),
+                              p["adaptive.theta2_min"]), p["adaptive.theta2_max"])
+            else:
+                u = un
         u_model = u if model is None else model.fly(u)  # what the law assumes is flown
         if adaptive:
             hedge = u - u_model if p["adaptive.hedging"] else 0.0
@@ -230,6 +339,7 @@ def reference_run(p, n_steps):
         else:
             xm_next = xm
         out["x"].append(x)
+        out["x_meas"].append(y)
         out["u"].append(u)
         out["dhat"].append(dhat)
         out["theta1"].append(th1_k)
@@ -237,10 +347,14 @@ def reference_run(p, n_steps):
         out["xm"].append(xm_k)
         xm = xm_next
         if observer:
-            zdot = b0 * u_model - ups + (a0 @ x if form == "standard" else 0.0)
+            zdot = b0 * u_model - ups + (a0 @ y if form == "standard" else 0.0)
             z = z + h * zdot
+        if kk == n_steps:  # the last command is recorded, never flown
+            break
         d = paper_disturbance(t, scale)
         n_sub = p["physics_substeps"]
-        u_fly = plant_actuator.fly(u)
-        x = rk4(lambda xx: a @ xx + b * u_fly + d, x, h / n_sub, n_sub)
+        u_flown = plant_actuator.fly(u)
+        out["u_applied"].append(u_flown)
+        x = rk4(lambda xx: a @ xx + b * u_flown + d, x, h / n_sub, n_sub)
+        d_held = d
     return {key: np.array(v) for key, v in out.items()}

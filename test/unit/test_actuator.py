@@ -10,6 +10,7 @@ from hfv_control.sim.scenarios import run_parameters
 from hfv_control.sim.offline import simulate
 from hfv_plant.plant import PlantStepper, build_plant
 from hfv_plant.actuator import Actuator
+from spec_reference import ReferenceActuator
 
 
 def test_limits_clip_the_rate_first_then_the_deflection():
@@ -125,3 +126,32 @@ def test_defaults_leave_the_actuator_ideal():
     assert not act.active
     u = np.array([0.3])
     assert act.fly(u) is not None and act.fly(u)[0] == 0.3
+
+
+@pytest.mark.parametrize("sets", [
+    {"elevator_delay_steps": 4},
+    {"elevator_bandwidth_rad_s": 60.0, "elevator_damping": 0.7},
+    {"elevator_limit_deg": 0.5, "elevator_rate_limit_deg_s": 40.0},
+    {"elevator_delay_steps": 5, "elevator_bandwidth_rad_s": 60.0, "elevator_limit_deg": 0.5,
+     "elevator_rate_limit_deg_s": 40.0},
+    {"elevator_delay_steps": 2, "elevator_bandwidth_rad_s": 300.0, "elevator_damping": 0.3, "elevator_limit_deg": 0.3},
+])
+def test_the_actuator_follows_the_spec_reference(sets):
+    """spec_reference.ReferenceActuator, written from docs/design.md section 3.1 (delay line, the
+    servo's exact map, the rate then the deflection limit, the servo stopped against the stop),
+    flies the same elevator for random commands around the limits, to rounding (1e-14 rad on
+    commands of 1e-2 rad); the limits do bite, and with the servo on each time the deflection
+    limit does, the servo is against its stop."""
+    p = run_parameters("paper_harsh", sets=sets)
+    act, ref = Actuator.from_params(p, 1_000_000), ReferenceActuator(p, 1e-3)
+    rng = np.random.default_rng(5)
+    commands = np.repeat(rng.normal(scale=math.radians(1.0), size=100), 10)  # held 10 periods each
+    flown = np.array([act.fly(np.array([c]))[0] for c in commands])
+    want = np.array([ref.fly(c) for c in commands])
+    np.testing.assert_allclose(flown, want, rtol=0, atol=1e-14)
+    assert np.ptp(flown) > math.radians(0.2)
+    if p["elevator_limit_deg"]:
+        assert np.sum(np.abs(want) == math.radians(p["elevator_limit_deg"])) > 50
+    if p["elevator_rate_limit_deg_s"]:
+        steps = np.abs(np.diff(np.concatenate([[0.0], want])))
+        assert np.sum(np.isclose(steps, math.radians(p["elevator_rate_limit_deg_s"]) * 1e-3, rtol=1e-12)) > 20

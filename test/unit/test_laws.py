@@ -147,20 +147,39 @@ SCHEME_CASES = [
                                "model.elevator_bandwidth_rad_s": 40.0, "model.elevator_delay_steps": 2,
                                "adaptive.sigma": 3.0, "adaptive.emod": 0.5}),
     ("paper_harsh", "hybrid", {"elevator_bandwidth_rad_s": 60.0, "adaptive.hedging": False, "duration_s": 0.6}),
+    # the servo deep in its limits: the rate bound and the stop
+    ("paper_harsh", "hybrid", {"elevator_limit_deg": 0.1, "elevator_bandwidth_rad_s": 60.0,
+                               "elevator_rate_limit_deg_s": 5.0}),
+    # every law behind paper_realistic's servo, transport delay, limits and noisy, late sensors
+    *[("paper_realistic", law, {}) for law in LAWS],
+    ("paper_realistic", "indi", {"indi.u_source": "model", "indi.filter_tau_s": 0.004}),
+    ("paper_realistic", "indi_observer", {"sensor.bias": [1e-3, -2e-4, 5e-4], "model.actuator": "custom",
+                                          "model.elevator_bandwidth_rad_s": 40.0, "model.elevator_delay_steps": 3,
+                                          "indi.u_source": "model"}),
+    # from its own last command INDI has about a period of delay margin (docs/analysis.md): no
+    # transport delay here, the sensors noisy and biased but not late
+    ("paper_harsh", "indi", {"indi.u_source": "command", "sensor.noise_std": [3.5e-3, 1.15e-3, 3.5e-4],
+                             "sensor.qdot_noise_std": 1.63, "sensor.bias": [0.0, 1e-4, -1e-4]}),
 ]
 
 
 @pytest.mark.parametrize("scenario,law,sets", SCHEME_CASES)
 def test_simulator_follows_section5_scheme(scenario, law, sets):
+    """The whole flight against spec_reference.reference_run (the scheme, the laws, the
+    actuator and the sensors written a second time from docs/design.md)."""
     p = run_parameters(scenario, law=law, sets=dict({"duration_s": 3.0}, **sets))
     run = simulate(p)
     n = step_count(p)
     assert run.x.shape == (n + 1, 3)
     ref = reference_run(p, n)
-    tol = 1e-9  # docs/design.md section 3: both paths agree to 1e-9 rad
+    # 1e-9 rad: the two paths differ in the order of their operations only (they agree to 1e-13
+    # or better on these cases), which an unstable airframe amplifies over a 3 s flight
+    tol = 1e-9
     np.testing.assert_allclose(run.x, ref["x"], rtol=0, atol=tol)
+    np.testing.assert_allclose(run.x_meas, ref["x_meas"], rtol=0, atol=tol)
     np.testing.assert_allclose(run.u, ref["u"], rtol=0, atol=tol)
-    np.testing.assert_allclose(run.dhat, ref["dhat"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(run.u_applied[:-1], ref["u_applied"], rtol=0, atol=tol)
+    np.testing.assert_allclose(run.dhat, ref["dhat"], rtol=0, atol=1e-8)  # dhat = (phi/eps) s: 200 times s
     if LAWS[law].adaptive:
         np.testing.assert_allclose(run.theta2, ref["theta2"], rtol=0, atol=1e-9)
         np.testing.assert_allclose(run.theta1, ref["theta1"], rtol=0, atol=1e-9)

@@ -6,6 +6,7 @@ import pytest
 
 from hfv_control.sim.scenarios import run_parameters
 from hfv_plant.sensors import Sensors, noise_key
+import spec_reference as spec
 
 
 def params(**sets):
@@ -55,3 +56,32 @@ def test_the_truth_is_scored_and_the_measurements_recorded_offline():
     run = simulate(p)
     assert np.std(run.x_meas[:, 2] - run.x[:, 2]) == pytest.approx(1e-3, rel=0.1)
     assert run.score()["channels"]["theta"]["ess"] < 3e-3  # on the truth, not on the noisy measurement
+
+
+@pytest.mark.parametrize("seed", [0, 4, 123456789, 2 ** 40 + 1])
+def test_noise_draws_are_the_spec_splitmix_box_muller_bit_for_bit(seed):
+    """Second computation: splitmix64 in Python integers, Box-Muller (spec_reference.gauss). Unit
+    standard deviations, no bias, no delay and a zero truth make the measurement the draw itself
+    (0 + 1 * w), so every draw is compared, every channel, from step 0 to past 2^32."""
+    assert int(noise_key(seed)) == spec.noise_key(seed)
+    s = Sensors(params(**{"sensor.noise_std": [1.0, 1.0, 1.0], "sensor.qdot_noise_std": 1.0, "seed": seed}))
+    key = spec.noise_key(seed)
+    for k in [*range(300), 2 ** 32 - 1, 2 ** 32, 2 ** 33 + 7]:
+        y, q = s.measure(k, np.zeros((1, 3)), 0.0)
+        assert [*y[0], q] == [spec.gauss(key, k, ch) for ch in range(4)], k
+
+
+def test_the_sensors_follow_the_spec_reference():
+    """Every model on (delays, bias, noise, qdot's own delay and noise) on a random truth:
+    spec_reference.ReferenceSensors, written from docs/design.md section 3.1, gives the same
+    measurements to rounding (the same additions in the same order: 1e-15 of values near 1)."""
+    p = params(**{"sensor.noise_std": [3.5e-3, 1.15e-3, 3.5e-4], "sensor.bias": [1e-3, -2e-3, 5e-4],
+                  "sensor.delay_steps": 3, "sensor.qdot_noise_std": 1.63, "sensor.qdot_delay_steps": 2, "seed": 9})
+    s, ref = Sensors(p), spec.ReferenceSensors(p)
+    rng = np.random.default_rng(2)
+    for k in range(200):
+        x, qd = rng.normal(size=3), float(rng.normal())
+        y, q = s.measure(k, x[None], qd)
+        y_ref, q_ref = ref.measure(k, x, qd)
+        np.testing.assert_allclose(y[0], y_ref, rtol=0, atol=1e-15)
+        assert q == pytest.approx(q_ref, rel=0, abs=1e-15)
