@@ -8,9 +8,10 @@ from hfv_control.core.indi import IndiController
 from hfv_control.core.laws import LAWS, Controller, Law, make_controller, reference_from_params
 from hfv_control.core.specs import SCHEMA
 from hfv_control.sim.offline import simulate, simulate_batch
-from hfv_plant.plant import BatchPlant
+from hfv_plant.plant import BatchPlant, period_ns
 from hfv_plant.model import outputs
 from hfv_plant.schema import ParameterError
+from spec_reference import ReferenceIndi, dhat_derivative, spec_ab
 
 HARSH_TS_S, HARSH_ESS, HARSH_OV_PCT = 3.0, 1.5e-3, 3.0  # docs/design.md section 4
 
@@ -54,34 +55,35 @@ def test_make_controller_and_controller_guard():
         law.step(np.zeros((1, 3)), reference_from_params(p))
 
 
-def test_increment_formula_and_filter():
-    """u_k = u_f + (nu - qdot_f)/B0[1]; without filter u_f = u_{k-1}, qdot_f = qdot_meas; the filter
-    runs the same first-order lag on both."""
-    p = run_parameters("paper_ideal", law="indi", sets={"indi.filter_tau_s": 0.0})
+@pytest.mark.parametrize("tau", [0.0, 0.004])
+@pytest.mark.parametrize("known", [False, True])
+def test_the_increment_follows_the_spec_reference(tau, known):
+    """u_k = u_f + (nu - qdot_f)/B0[1] against spec_reference.ReferenceIndi, a second computation
+    from docs/design.md (nu line by line from section 2.1; the filter, its start at the first
+    samples and u_{k-1} from section 2.5) on B0 of eqs. 5-10 (spec_ab): two runs of random states,
+    estimates, measured qdot and (``known``) elevators flown, without and with the filter. The
+    same nu and commands to rounding (1e-12 relative)."""
+    p = run_parameters("paper_harsh", law="indi_observer", sets={"indi.filter_tau_s": tau})
     plant = BatchPlant([p])
-    b1 = plant.b0[1]
     r = reference_from_params(p)
     c = IndiController(p, plant.a0, plant.b0)
     c.reset(np.zeros((2, 3)))
-    x = np.array([[0.01, 0.02, 0.03], [0.0, -0.01, 0.05]])
-    dhat = np.zeros((2, 3))
-    u0 = c.step(x, r, dhat, np.array([0.3, -0.2]))
-    np.testing.assert_allclose(u0, (c.nu - np.array([0.3, -0.2])) / b1, rtol=0, atol=1e-15)
-    u1 = c.step(x, r, dhat, np.array([0.1, 0.4]))
-    np.testing.assert_allclose(u1, u0 + (c.nu - np.array([0.1, 0.4])) / b1, rtol=0, atol=1e-15)
-
-    tau = 0.004
-    pf = run_parameters("paper_ideal", law="indi", sets={"indi.filter_tau_s": tau})
-    cf = IndiController(pf, plant.a0, plant.b0)
-    cf.reset(np.zeros((1, 3)))
-    a = cf.h / (tau + cf.h)
-    q0, q1 = np.array([0.3]), np.array([0.1])
-    ua = cf.step(x[:1], r, dhat[:1], q0)  # first step: filter states start at the samples
-    np.testing.assert_allclose(ua, (cf.nu - q0) / b1, atol=1e-15)
-    ub = cf.step(x[:1], r, dhat[:1], q1)
-    qf = q0 + a * (q1 - q0)
-    uf = 0.0 + a * (ua - 0.0)
-    np.testing.assert_allclose(ub, uf + (cf.nu - qf) / b1, atol=1e-15)
+    h = period_ns(p["control_rate_hz"]) * 1e-9
+    _, b0 = spec_ab(p, np.radians(p["vehicle.mu_ide_deg"]))
+    refs = [ReferenceIndi(p, b0, h) for _ in range(2)]
+    tau_d = p["cascade.dhat_dot_tau_steps"] * h
+    delta, dprev = np.zeros((2, 3)), np.zeros((2, 3))
+    rng = np.random.default_rng(11)
+    for k in range(60):
+        x, dhat = rng.normal(scale=0.01, size=(2, 3)), rng.normal(scale=0.1, size=(2, 3))
+        qdot, u_prev = rng.normal(size=2), rng.normal(scale=1e-3, size=2)
+        u = c.step(x, r, dhat, qdot, u_prev if known else None)
+        delta = dhat_derivative(delta, dhat, dprev, h, tau_d)
+        dprev = dhat
+        for i, ref in enumerate(refs):
+            want = ref.step(x[i], r, dhat[i], delta[i], qdot[i], u_prev[i] if known else None)
+            assert c.nu[i] == pytest.approx(ref.nu, rel=1e-12, abs=1e-15), (k, i)
+            assert u[i] == pytest.approx(want, rel=1e-12, abs=1e-18), (k, i)
 
 
 def test_offline_qdot_is_the_causal_measurement():
