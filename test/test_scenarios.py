@@ -8,6 +8,7 @@ from scipy.optimize import brentq
 
 from hfv_control.sim.scenarios import run_parameters
 from hfv_control.sim.offline import simulate
+from hfv_plant.plant import build_plant
 
 CASCADE_LAWS = ("nominal", "adaptive", "hybrid")
 
@@ -121,8 +122,16 @@ def test_paper_command_scores_theta_and_reports_alpha():
     alpha = sc["channels"]["alpha"]
     assert alpha["step"] == pytest.approx(math.radians(4.0))
     assert alpha["settled"] is False
-    # alpha_dot at the command would be -Y_a alpha_c ~ -0.42 rad/s: not an equilibrium
-    assert 6.0 * math.radians(4.0) == pytest.approx(0.42, abs=0.01)
+    # not an equilibrium: at alpha = alpha_c, q = theta = 0 the model's alpha_dot (A0 row 0,
+    # docs/design.md section 1.3, mu = 0) is -Y_a alpha_c, Y_a by eq. 5 from Table 2 and Cz_a;
+    # docs/design.md section 4 prints -0.42 rad/s
+    p = cmd.params
+    qbar_s = 0.5 * p["vehicle.rho_kg_m3"] * p["vehicle.speed_m_s"] ** 2 * p["vehicle.wing_area_m2"]
+    y_a = (p["vehicle.thrust_p0"] * math.cos(math.radians(p["vehicle.alpha0_deg"])) / 57.3
+           + 57.3 * p["aero.cz_a"] * qbar_s) / (p["vehicle.mass_kg"] * p["vehicle.speed_m_s"])
+    alphadot = build_plant(p).a0[0] @ np.radians([4.0, 0.0, 0.0])
+    assert alphadot == pytest.approx(-y_a * math.radians(4.0), rel=1e-12)
+    assert alphadot == pytest.approx(-0.42, abs=0.005)
 
 
 def test_the_seed_changes_the_inertia_draw():

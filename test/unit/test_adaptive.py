@@ -26,7 +26,7 @@ from hfv_control.core.laws import Controller
 from hfv_control.core.specs import SCHEMA
 from hfv_plant.integrate import LinearRK4
 from hfv_plant.model import Plant, aero_from_params, vehicle_from_params
-from spec_reference import lyapunov_kron
+from spec_reference import lyapunov_kron, spec_derivatives
 
 H = 1e-3
 Q0 = 10.0
@@ -125,7 +125,14 @@ def test_paper_p_violates_condition_32():
     _, am = cascade_am(plant)
     np.testing.assert_array_equal(PAPER_P, np.diag([15.0, 2.0, 0.0]))
     eig = np.linalg.eigvalsh(PAPER_P @ am + am.T @ PAPER_P)
-    assert eig.max() == pytest.approx(47.6, abs=2.0)
+    # analysis: with B0 = [0, b1, 0] the cascade replaces A0's q row by its own, so
+    # Am = [[-Y_a, 1, 0], [0, -(wt + wq), -wq wt], [0, 1, 0]] and, with P = diag(15, 2, 0),
+    # P Am + Am^T P = [[-30 Y_a, 15, 0], [15, -4 (wt + wq), -2 wq wt], [0, -2 wq wt, 0]];
+    # Y_a by eq. 5 (spec_reference), wt, wq = 2, 20 (cascade_am's)
+    y_a, wt, wq = spec_derivatives(SCHEMA.defaults())["y_a"], 2.0, 20.0
+    by_hand = np.array([[-30.0 * y_a, 15.0, 0.0], [15.0, -4.0 * (wt + wq), -2.0 * wq * wt], [0.0, -2.0 * wq * wt, 0.0]])
+    np.testing.assert_allclose(eig, np.linalg.eigvalsh(by_hand), rtol=1e-12, atol=1e-10)
+    assert eig.max() == pytest.approx(47.6, abs=0.05)  # the +47.6 of docs/design.md section 2.3
     assert np.sum(eig > 0) == 1
 
 

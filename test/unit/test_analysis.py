@@ -58,6 +58,34 @@ def linear_flight(p, domain="discrete"):
     return loop, cl, y[:3].T, y[3]
 
 
+def delay_margin_by_hand(loop):
+    """Second computation of a discrete loop's delay margin, without python-control's margins:
+    ``L(e^{jwh}) = C (zI - A)^-1 B + D`` from the loop's matrices with numpy, each gain crossover
+    ``|L| = 1`` bracketed on a dense grid up to the Nyquist frequency and refined by brentq,
+    then the smallest ``((180 deg + arg L) mod 360 deg) / w`` (what a pure delay must turn)."""
+    a, b, c, d = (np.asarray(m) for m in (loop.A, loop.B, loop.C, loop.D))
+    eye = np.eye(a.shape[0])
+
+    def ell(w):
+        return (c @ np.linalg.solve(np.exp(1j * w * loop.dt) * eye - a, b) + d)[0, 0]
+
+    w = np.geomspace(1e-2, np.pi / loop.dt * (1 - 1e-9), 20001)
+    above = np.array([abs(ell(v)) > 1.0 for v in w])
+    crossovers = [brentq(lambda v: abs(ell(v)) - 1.0, w[i], w[i + 1], xtol=1e-14, rtol=1e-15)
+                  for i in np.flatnonzero(above[:-1] != above[1:])]
+    return min(np.remainder(np.angle(ell(wc)) + np.pi, 2 * np.pi) / wc for wc in crossovers)
+
+
+def periods_of_delay_to_instability(loop):
+    """A third computation: the fewest whole periods ``n`` of extra delay at the elevator that
+    leave a pole of ``feedback(L z^-n, 1)`` on or outside the unit circle; the delay margin lies
+    between ``(n - 1) h`` and ``n h``, since ``z^-n`` on the unit circle is the delay ``n h``."""
+    n = 0
+    while np.max(np.abs(control.feedback(loop * control.tf([1.0], [1.0] + [0.0] * n, loop.dt), 1).poles())) < 1.0:
+        n += 1
+    return n
+
+
 def test_nominal_continuous_margins_by_hand():
     """(a) With the exact model the cascade law is u = kx.x + const: L(s) = -kx (sI - A)^-1 B.
     Crossover by brentq on |L(jw)| = 1, the gain range from Routh-Hurwitz on det(sI - A - k B kx)."""
@@ -295,16 +323,33 @@ def test_indi_from_the_flown_elevator_is_the_ndi_when_the_model_is_exact():
 
 
 def test_adaptation_final_explains_the_realistic_divergence(capsys):
-    """Frozen at its start, the hybrid law keeps 22.7 ms of delay margin in paper_realistic. Flown
+    """Frozen at its start, the hybrid law keeps 22.74 ms of delay margin in paper_realistic. Flown
     as the paper prints it (no hedging, no leakage, the box |Theta1_i| <= 1, Theta2 in [0.5, 2]),
     the servo's lag swings Theta2 and Theta1 and at the Theta its flight ends with the loop is
     unstable, which is why that flight diverges; with the scenario's hedging, leakage and box the
     final loop keeps at least the 15 ms of delay margin issue 22 asks for. In paper_harsh the
-    final Theta keeps it stable."""
+    final Theta keeps it stable. Each margin the tool prints is checked against
+    :func:`delay_margin_by_hand` and :func:`periods_of_delay_to_instability` of the same loop."""
+    def loop_at(scenario, final):
+        p = run_parameters(scenario, law="hybrid")
+        theta = None
+        if final:  # the Theta the scenario's offline flight ends with (hfv-analyze --adaptation final)
+            run = simulate(p)
+            theta = (run.theta1[-1], float(run.theta2[-1]))
+        return analysis.build_loop(p, "discrete", theta=theta).open_loop
+
+    def check(margin, loop):
+        # rel 1e-7: python-control finds the crossover on an interpolated response, brentq on the exact one
+        assert margin == pytest.approx(delay_margin_by_hand(loop), rel=1e-7)
+        n = periods_of_delay_to_instability(loop)
+        assert (n - 1) * loop.dt < margin < n * loop.dt
+
     args = ["--scenario", "paper_realistic", "--law", "hybrid", "--domain", "discrete", "--json", "-"]
     assert cli.main(args) == 0
     start = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
-    assert start["delay_margin_s"] == pytest.approx(22.74e-3, abs=0.01e-3)
+    check(start["delay_margin_s"], loop_at("paper_realistic", False))
+    # the 22.74 ms docs/analysis.md ("Behind a real actuator") and docs/scorecard.md print
+    assert start["delay_margin_s"] == pytest.approx(22.74e-3, abs=0.005e-3)
     printed = ["--set", "adaptive.hedging=false", "--set", "adaptive.sigma=0", "--set", "adaptive.theta1_max=1",
                "--set", "adaptive.theta2_min=0.5", "--set", "adaptive.theta2_max=2"]
     assert cli.main(args + ["--adaptation", "final"] + printed) == 0
@@ -313,10 +358,11 @@ def test_adaptation_final_explains_the_realistic_divergence(capsys):
     assert cli.main(args + ["--adaptation", "final"]) == 0
     final = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
     assert final["delay_margin_s"] >= 15e-3 and final["projection_box"]["stable"]
+    check(final["delay_margin_s"], loop_at("paper_realistic", True))
     assert cli.main(["--scenario", "paper_harsh", "--law", "hybrid", "--domain", "discrete",
                      "--adaptation", "final", "--json", "-"]) == 0
     harsh = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
-    assert harsh["delay_margin_s"] == pytest.approx(7.21e-3, abs=0.01e-3)
+    check(harsh["delay_margin_s"], loop_at("paper_harsh", True))
 
 
 def test_bode_nyquist_figure_reads_in_db_and_degrees_one_colour_a_domain_and_names_markers_off_view():
