@@ -66,6 +66,7 @@ def test_json_ts_null_when_not_settled(capsys):
 def test_json_harsh_seed_and_iy_ratio(capsys):
     res = run_json(capsys, "--scenario", "paper_harsh", "--law", "nominal", "--seed", "5", "--duration", "0.5")
     r = np.random.default_rng(5).random()
+    # the inertia draw of docs/design.md section 1.4, paper_harsh's delta_iy = 0.2
     assert res["iy_ratio"] == pytest.approx(1 + 0.2 * (2 * r - 1), rel=1e-12)
 
 
@@ -76,7 +77,7 @@ def test_set_changes_the_result(capsys):
     ts0, ts1 = base["channels"]["theta"]["ts_s"], fast["channels"]["theta"]["ts_s"]
     assert ts0 == pytest.approx(cascade_ts(2.0), abs=5e-3)
     assert ts1 == pytest.approx(cascade_ts(4.0), abs=5e-3)
-    assert ts1 < 0.6 * ts0
+    assert ts1 < 0.6 * ts0  # the outer loop's pole -w_theta dominates: doubled, ts about halves
 
 
 def main_text(monkeypatch, argv):
@@ -276,7 +277,7 @@ def test_console_script():
     assert p.returncode == 0, p.stderr
     res = strict_json(p.stdout)
     assert res["law"] == "hybrid" and res["channels"]["theta"]["settled"] is True
-    assert res["channels"]["theta"]["ts_s"] <= 2.1
+    assert res["channels"]["theta"]["ts_s"] <= 2.1  # the nominal closed loop's 2 % time, 2.0087 s (cascade_ts)
     p = subprocess.run([str(HFV_SIM), "--set", "vehicle.mass_kg=0"], capture_output=True, text=True,
                        timeout=120, env=subprocess_env())
     assert p.returncode == 2
@@ -304,6 +305,8 @@ def test_the_ov_columns_of_ours_and_the_papers_rows_have_one_format():
                for s, law in (("paper_harsh", "nominal"), ("paper_harsh", "adaptive"), ("paper_harsh", "hybrid"),
                               ("paper_ideal", "hybrid"))]
     rows = comparison_table(results).splitlines()[2:]
+    # the paper's ov,max and ov,min as its Tables 3 and 4 print them; ours, docs/design.md section 4's
+    # 22.8 / 21.2 / 0.98 / 0 % (theta is the only scored channel: max = min)
     assert [row.split()[-2:] for row in rows if "paper" in row.split()] == [
         ["30.56", "18.18"], ["13.89", "0.005"], ["7.50", "0.03"], ["3.96", "0.001"]]
     assert [row.split()[-2:] for row in rows if "ours" in row.split()] == [

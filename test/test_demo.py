@@ -18,7 +18,8 @@ def test_offline_demo_prints_the_core_numbers(capsys):
     th = simulate(run_parameters("paper_harsh", law="hybrid")).score()["channels"]["theta"]
     assert re.search(rf"paper_harsh\s+hybrid\s+theta: ts {th['ts_s']:.2f} s\s+ess {th['ess']:.2e} rad", out)
     # the scorecard follows: the nominal law's delay margins (continuous, discrete) and the largest
-    # settling delay, as hfv-analyze and the bisection give them (test_delay_margin.py checks those)
+    # settling delay, as hfv-analyze and the bisection give them (test_delay_margin.py checks those;
+    # docs/analysis.md derives the margins by hand: 0.4298, 10.89 rad/s, 55.88 deg, 89.54 ms)
     card = out.split("Scorecard")[1]
     assert re.search(r"nominal\s+0\.43\.\.inf\s+55\.9@10\.9\s+89\.54\s+0\.43\.\.192\s+55\.6@10\.9\s+89\.04\s+87\.00",
                      card), card

@@ -49,6 +49,7 @@ def cascade_ts(wt=2.0, wq=20.0, band=0.02):
 def test_ideal_margins(law):
     m = theta("paper_ideal", law)
     assert m["settled"] is True
+    # analysis: wq wt / ((s + wt)(s + wq)) settles in 2.0087 s without overshoot (cascade_ts below)
     assert m["ts_s"] <= 2.1
     assert m["ov_pct"] <= 0.5
     assert m["step"] == pytest.approx(math.radians(3.27))
@@ -62,6 +63,8 @@ def test_ideal_margins(law):
 def test_ideal_theta_follows_the_nominal_closed_loop(law):
     r = run("paper_ideal", law)
     want = r.r[2] * cascade_step_response(r.t)
+    # the 1 kHz loop against its continuous closed form: about a period's lag, h times the closed
+    # form's steepest slope (1.55 of the step per second, at t = ln(wq/wt)/(wq - wt)) = 1.55e-3
     assert np.max(np.abs(r.x[:, 2] - want)) < 2e-3 * r.r[2]
     assert r.iy_ratio == 1.0
     np.testing.assert_array_equal(r.d, 0.0)
@@ -81,6 +84,7 @@ def test_ideal_adaptation_stays_idle():
 
 
 def test_harsh_hybrid_margins():
+    # the specification of the harsh case, docs/design.md section 4
     m = theta("paper_harsh", "hybrid")
     assert m["settled"] is True
     assert m["ts_s"] <= 3.0
@@ -89,14 +93,16 @@ def test_harsh_hybrid_margins():
 
 
 def test_harsh_hybrid_beats_nominal_steady_state():
+    # docs/design.md section 4: 5.58e-4 against 1.28e-2 rad (the paper's Table 3: 20 times smaller at least)
     assert theta("paper_harsh", "hybrid")["ess"] < 0.2 * theta("paper_harsh", "nominal")["ess"]
 
 
 def test_harsh_nominal_is_not_settled_as_in_the_study():
     m = theta("paper_harsh", "nominal")
     assert m["settled"] is False and m["ts_s"] is None
-    assert 0.5 * 1.3e-2 < m["ess"] < 2 * 1.3e-2      # study: 1.3e-2 rad
-    assert 15.0 < m["ov_pct"] < 30.0                  # study: 22.6 %
+    # docs/design.md section 4, seed 0: 1.28e-2 rad and 22.8 % (22.6 % over seeds 0-9)
+    assert 0.5 * 1.3e-2 < m["ess"] < 2 * 1.3e-2
+    assert 15.0 < m["ov_pct"] < 30.0
     s = scored("paper_harsh", "nominal")["summary"]
     assert s["all_settled"] is False and s["ts_max_s"] is None and s["ts_min_s"] is None
 
@@ -105,7 +111,9 @@ def test_harsh_nominal_is_not_settled_as_in_the_study():
 def test_paper_literal_does_not_settle(scenario):
     m = theta(scenario, "paper_literal")
     assert m["settled"] is False and m["ts_s"] is None
-    assert m["ess"] > 0.5 * m["step"]  # theta is nowhere near the command at the end
+    # theta is nowhere near the command at the end: docs/design.md section 2.2, theta stays within
+    # 0.020 rad of zero (ess 5.71e-2, the step)
+    assert m["ess"] > 0.5 * m["step"]
     s = scored(scenario, "paper_literal")["summary"]
     assert s["all_settled"] is False and s["ts_max_s"] is None
 
@@ -137,6 +145,7 @@ def test_paper_command_scores_theta_and_reports_alpha():
 def test_the_seed_changes_the_inertia_draw():
     a, b = run("paper_harsh", "nominal"), run("paper_harsh", "nominal", seed=1)
     rs = [np.random.default_rng(s).random() for s in (0, 1)]
+    # the inertia draw of docs/design.md section 1.4, paper_harsh's delta_iy = 0.2
     assert a.iy_ratio == pytest.approx(1 + 0.2 * (2 * rs[0] - 1))
     assert b.iy_ratio == pytest.approx(1 + 0.2 * (2 * rs[1] - 1))
     assert np.max(np.abs(a.x - b.x)) > 1e-6

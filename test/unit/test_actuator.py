@@ -59,13 +59,16 @@ def test_indi_increments_from_the_flown_elevator_so_a_saturated_command_does_not
     lim = math.radians(0.1)  # below the 0.135 deg the unlimited flight uses: it saturates
     p = run_parameters("paper_harsh", law="indi_observer", sets={"duration_s": 10.0, "elevator_limit_deg": 0.1})
     run = simulate(p)
-    # one increment from what is flown: never far beyond the limit
+    # one increment from what is flown: never far beyond the limit (docs/design.md section 2.5:
+    # the command stays under 0.19 deg)
     assert np.nanmax(np.abs(run.u)) < 2.0 * lim
     # the same flight with the increment taken from its own last command (the windup)
     wound = simulate(dict(p, **{"indi.u_source": "command"}))
     # ... and from the law's model of the actuator (here the plant's): as from what is flown
     modelled = simulate(dict(p, **{"indi.u_source": "model"}))
     np.testing.assert_array_equal(modelled.u, run.u)
+    # docs/design.md section 2.5: the wound-up command reaches 27 deg (270 limits), the overshoot
+    # 42 % against 21 % from the flown elevator
     assert np.nanmax(np.abs(wound.u)) > 100.0 * lim
     assert run.score()["channels"]["theta"]["ov_pct"] < 0.6 * wound.score()["channels"]["theta"]["ov_pct"]
 
@@ -79,8 +82,9 @@ def test_the_observer_models_the_flown_elevator_so_saturation_is_not_a_disturban
     free = simulate(run_parameters("paper_harsh", law="hybrid", sets={"duration_s": 10.0}))
     p = run_parameters("paper_harsh", law="hybrid", sets={"duration_s": 10.0, "elevator_limit_deg": 0.1})
     limited = simulate(p)
-    assert np.sum(limited.u_applied[:-1] != limited.u[:-1]) > 1000
+    assert np.sum(limited.u_applied[:-1] != limited.u[:-1]) > 1000  # a tenth of the flight saturated at least
     commanded = simulate(dict(p, **{"model.actuator": "none"}))  # the same flight, the observer fed the commands
+    # docs/design.md section 6: 0.21 with the flown elevator, 2.1 fed the commands, 0.063 unlimited
     assert dhat2_error(limited) < 5.0 * dhat2_error(free)
     assert dhat2_error(commanded) > 20.0 * dhat2_error(free)
 
@@ -105,7 +109,8 @@ def test_the_servo_is_the_exact_second_order_step_response():
         t = (k + 1) * h
         want = 1 - math.exp(-z * w * t) * (math.cos(wd * t) + z / math.sqrt(1 - z * z) * math.sin(wd * t))
         assert act.fly(np.array([1.0]))[0] == pytest.approx(want, abs=1e-12)
-    # a fast servo tends to the ideal actuator
+    # a fast servo tends to the ideal actuator: critically damped, 1 - (1 + w h) e^{-w h} = 1 - 11 e^-10
+    # after one period
     fast = Actuator(0.0, 0.0, bandwidth_rad_s=1e4, damping=1.0, h=h)
     assert fast.fly(np.array([1.0]))[0] == pytest.approx(1.0, abs=1e-3)
 

@@ -252,6 +252,7 @@ def test_delays_and_servo():
             assert late["delay_margin_s"] == pytest.approx(base["delay_margin_s"] - n * h, rel=rel)
             assert late["phase_margin_deg"] == pytest.approx(
                 base["phase_margin_deg"] - np.degrees(base["crossover_rad_s"] * n * h), rel=rel)
+        # analysis: a 1e6 rad/s servo lags by about 2 zeta / w = 1.4 us, 1e-3 deg at the 10.9 rad/s crossover
         fast = analysis.analyze({**p, "elevator_bandwidth_rad_s": 1e6, "elevator_damping": 0.7}, domain)
         assert fast["gain_margin_low"] == pytest.approx(base["gain_margin_low"], rel=1e-3)
         assert fast["phase_margin_deg"] == pytest.approx(base["phase_margin_deg"], abs=1e-2)
@@ -396,7 +397,9 @@ def test_bode_nyquist_figure_reads_in_db_and_degrees_one_colour_a_domain_and_nam
     (x0, x1), (y0, y1) = nyq.get_xlim(), nyq.get_ylim()
     assert x0 < -1.0 < x1 and y0 < 0.0 < y1 and "-1" in lines[nyq]
     shown = [ln for label, ln in lines[nyq].items() if "-1/k" in label]
-    assert [ln.get_label() for ln in shown] == ["discrete: -1/k = -0.125 (k = 7.985)"]
+    high = results["hybrid"]["discrete"]["gain_margin_high"]  # 7.985: docs/analysis.md's table
+    assert [ln.get_label() for ln in shown] == [f"discrete: -1/k = {-1 / high:.3g} (k = {high:.4g})"]
+    assert f"{high:.4g}" == "7.985"
     assert all(x0 < ln.get_xdata()[0] < x1 for ln in shown)
     note = [t.get_text() for t in nyq.texts if t.get_text().startswith("outside the view:")]
     lows = {d: results["hybrid"][d]["gain_margin_low"] for d in analysis.DOMAINS}

@@ -11,6 +11,7 @@ from hfv_control.sim.delay import first_unsettling_delay, settles
 from hfv_control.sim.scenarios import run_parameters
 
 
+# the margins and periods in the comments: docs/analysis.md's table of the delay margin flown
 @pytest.mark.parametrize("law, sets", [
     ("nominal", {}),                              # 89.0 ms predicted, 88 periods found
     ("hybrid", {}),                               # 6.83 ms, 7 periods: the observer's fast loop
@@ -38,7 +39,7 @@ def test_adaptation_shrinks_the_delay_margin():
     assert predicted == pytest.approx(analysis.analyze(run_parameters("paper_ideal", law="nominal"),
                                                        "discrete")["delay_margin_s"], rel=1e-9)
     n = first_unsettling_delay(p, n_max=400)
-    assert n == 18 and n * 1e-3 < 0.25 * predicted
+    assert n == 18 and n * 1e-3 < 0.25 * predicted  # 18 ms against 89 ms
     assert list(settles(p, range(17, 26))) == [True, False, False, True, True, False, True, False, False]
 
 

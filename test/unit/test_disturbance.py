@@ -11,6 +11,7 @@ TIMES = (0.0, 0.3, 1.0, math.pi / 2, 7.25, 19.999)
 
 
 def closed_form(t):
+    """The paper's profile (its section 4.2; docs/design.md section 1.5)."""
     return np.array([0.05 * math.sin(0.1 * t), 0.1 * math.sin(t), 0.1 * math.sin(10 * t)])
 
 

@@ -113,6 +113,8 @@ def test_ideal_settling_independent_of_inertia(law):
     np.testing.assert_allclose(b.iy_ratio, [0.8, 1.0, 1.2], rtol=0, atol=1e-12)
     ts = np.array([m.ts_s for m in ms])
     assert all(m.settled for m in ms)
+    # docs/design.md section 2.5: 2.010 / 2.011 / 2.011 s; the nominal closed loop's 2 % time is
+    # 2.0087 s (test_scenarios.cascade_ts) and it does not overshoot
     assert ts.max() <= 1.05 * ts.min(), ts
     assert ts.max() <= 2.1 and max(m.ov_pct for m in ms) <= 0.5
     nb = run_parameters("paper_ideal", law="nominal", sets={"duration_s": 6.0})
@@ -129,7 +131,7 @@ def test_pitch_disturbance_rejected():
     ps = [SCHEMA.resolve({"seed": s}, base=base) for s in range(6)]
     _, ms = theta_metrics(ps)
     assert all(m.settled for m in ms)
-    assert max(m.ess for m in ms) <= 1.5e-3
+    assert max(m.ess for m in ms) <= HARSH_ESS  # docs/design.md section 2.5: 2.2e-6 rad at seed 0
 
 
 def test_indi_observer_meets_harsh_margins_and_plain_indi_cannot_see_d3():
@@ -141,6 +143,7 @@ def test_indi_observer_meets_harsh_margins_and_plain_indi_cannot_see_d3():
     for m in res["indi_observer"]:
         assert m.settled and m.ts_s <= HARSH_TS_S and m.ess <= HARSH_ESS and m.ov_pct <= HARSH_OV_PCT, m
     # d3 enters theta_dot directly: the inner-loop INDI alone leaves a theta error the observer removes
+    # (docs/design.md section 2.5, seed 0: 1.06e-2 against 6.3e-4 rad)
     assert min(m.ess for m in res["indi"]) > 5 * max(m.ess for m in res["indi_observer"])
 
 

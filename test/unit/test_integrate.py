@@ -81,7 +81,7 @@ def test_rk4_global_order_four():
     for n in (25, 50, 100):  # h = 0.04, 0.02, 0.01 (stable: limit ~0.12 s)
         got = LinearRK4(a, T, n).step(x0, w)
         errs.append(np.max(np.abs(got - exact)))
-    for e_coarse, e_fine in zip(errs, errs[1:]):
+    for e_coarse, e_fine in zip(errs, errs[1:]):  # fourth order: 2^4 = 16 per halving of h
         assert 13.0 < e_coarse / e_fine < 19.0, errs
     # with the default 1 ms / 2 substeps (h = 0.5 ms) the relative error over 1 s of the
     # unstable open loop (the state grows ~100x) is at rounding level

@@ -87,7 +87,7 @@ def test_cascade_nominal_poles(wt, wq, mu_ide_deg, cm_ad):
     eig = np.sort(np.linalg.eigvals(am).real)
     np.testing.assert_allclose(eig, np.sort([a0[0, 0], -wt, -wq]), rtol=1e-7, atol=1e-7)
     if mu_ide_deg == 0.0:
-        assert a0[0, 0] == pytest.approx(-6.00, rel=2e-3)  # -Y_a
+        assert a0[0, 0] == pytest.approx(-6.00, rel=2e-3)  # -Y_a, 5.9987 1/s in docs/design.md section 1.6
 
 
 def test_cascade_compact_gains_equal_the_explicit_law():
@@ -197,8 +197,9 @@ def test_time_axis_and_disturbance_record():
     run = simulate(p)
     np.testing.assert_allclose(run.t, np.arange(1001) * 1e-3, rtol=0, atol=1e-15)
     ts = run.t
-    want = np.c_[0.05 * np.sin(0.1 * ts), 0.1 * np.sin(ts), 0.1 * np.sin(10 * ts)]
+    want = np.c_[0.05 * np.sin(0.1 * ts), 0.1 * np.sin(ts), 0.1 * np.sin(10 * ts)]  # the paper profile, section 1.5
     np.testing.assert_allclose(run.d, want, rtol=1e-12, atol=1e-16)
+    # the inertia draw of docs/design.md section 1.4 with paper_harsh's delta_iy = 0.2
     assert run.iy_ratio == pytest.approx(1 + 0.2 * (2 * np.random.default_rng(0).random() - 1), rel=1e-15)
 
 

@@ -123,7 +123,7 @@ def test_negative_step_overshoot_sign():
     m = channel_metrics(T, y, -1.0)
     assert m.step == -1.0
     assert m.ov_pct == pytest.approx(100 * np.max(-(y + 1.0)), rel=1e-12)
-    assert m.ov_pct > 30.0
+    assert m.ov_pct > 30.0  # e^{-t} cos 3t swings to about -e^{-pi/3} = -0.35 near t = pi/3
 
 
 def test_ess_window():
@@ -180,7 +180,7 @@ def test_score_channels():
     x = np.c_[r[0] * (1 - np.exp(-5 * T)), 0.001 * T * np.exp(-T), r[2] * (1 - np.exp(-2 * T))]
     sig = channel_signals(x, r)
     np.testing.assert_array_equal(sig["mu"][0], x[:, 2] - x[:, 0])
-    assert sig["mu"][1] == pytest.approx(0.04)
+    assert sig["mu"][1] == pytest.approx(0.04)  # mu's command theta_c - alpha_c
     out = score(T, x, r, scored=("theta", "alpha"))
     ch = out["channels"]
     assert set(ch) == {"theta", "alpha", "q", "mu"}
@@ -197,7 +197,7 @@ def test_a_channel_departs_at_its_first_error_past_one_radian_whatever_follows()
     campaigns): the first sample whose error exceeds DIVERGED_RAD, or that is not finite. An
     exponential divergence e(t) = 0.01 exp(5 t) passes 1 rad at t = ln(100) / 5 = 0.921 s."""
     from hfv_plant.metrics import DIVERGED_RAD, diverged
-    assert DIVERGED_RAD == 1.0
+    assert DIVERGED_RAD == 1.0  # docs/design.md section 4: diverged past 1 rad
     e = 0.01 * np.exp(5.0 * T[:2001])
     m = channel_metrics(T[:2001], 0.05 + e, 0.05)
     t_cross = math.log(100.0) / 5.0

@@ -37,6 +37,7 @@ def test_defaults_are_table2_and_the_winged_cone_set():
 
 
 def test_default_derivatives_match_control_md():
+    # the nominal column of docs/design.md section 1.6 (and difference 1 of section 5)
     d = derivatives(*model())
     assert d.y_a == pytest.approx(6.00, rel=2e-3)
     assert d.y_de == 0.0
@@ -66,7 +67,7 @@ def test_derivatives_follow_eqs_5_to_10_for_other_parameters():
 def test_open_loop_eigenvalues():
     a, b = state_matrices(*model())
     eig = np.sort(np.linalg.eigvals(a).real)
-    np.testing.assert_allclose(eig, [-22.91, 0.0, 5.30], atol=0.01)
+    np.testing.assert_allclose(eig, [-22.91, 0.0, 5.30], atol=0.01)  # docs/design.md section 1.6
     # second computation: theta is a pure integrator of q, the (alpha, q) block has
     # s^2 + (Y_a - Mz_q) s - (Y_a Mz_q + Mz_a) with the spec's rounded numbers
     ya, mza, mzq = 6.00, 191.1, -11.60
@@ -85,7 +86,7 @@ def test_state_matrices_structure_with_gs_terms(mu_deg, iy_ratio):
     a_ref, b_ref = spec_ab(p, mu, iy)
     np.testing.assert_allclose(a, a_ref, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(b, b_ref, rtol=1e-12, atol=1e-15)
-    gs = 9.806 / 5104.41 * math.sin(mu)
+    gs = 9.806 / 5104.41 * math.sin(mu)  # (g / V) sin(mu), g and V of Table 2 (docs/design.md 1.3)
     assert a[0, 2] == pytest.approx(-gs, rel=1e-12, abs=1e-18)
     np.testing.assert_array_equal(a[2], [0.0, 1.0, 0.0])
     assert a[0, 1] == 1.0 and b[2] == 0.0
@@ -135,6 +136,7 @@ def test_outputs_are_c_x_plus_d_u_and_the_derived_ones():
         np.testing.assert_allclose(y[i, :5], y5, rtol=1e-12, atol=1e-15)
         assert y[i, 0] == pytest.approx(xdot[0]) and y[i, 4] == pytest.approx(xdot[1])
         assert y[i, 5] == pytest.approx(x[i, 2] - x[i, 0], abs=1e-15)  # mu = theta - alpha
+        # Nys of docs/design.md section 1.3: V and g of Table 2, l_xs = 4 m as set above
         nys = 5104.41 / 9.806 * (x[i, 1] - xdot[0]) + 4.0 / 9.806 * xdot[1]
         assert y[i, 6] == pytest.approx(nys, rel=1e-12)
     # a single sample works too
@@ -142,7 +144,7 @@ def test_outputs_are_c_x_plus_d_u_and_the_derived_ones():
 
 
 def test_inertia_draw_formula_and_bounds():
-    iy0, diy = 75673.8, 0.2
+    iy0, diy = 75673.8, 0.2  # Iy0 of Table 2, paper_harsh's delta_iy
     ratios = []
     for seed in range(2000):
         r = np.random.default_rng(seed).random()
@@ -151,7 +153,9 @@ def test_inertia_draw_formula_and_bounds():
         ratios.append(iy / iy0)
     ratios = np.array(ratios)
     assert ratios.min() >= 1 - diy and ratios.max() <= 1 + diy
-    # the draw covers the whole interval (2000 uniform draws reach within 1 % of both ends)
+    # the draw covers the whole interval: 2000 uniform draws miss the last 1 % of an end with
+    # probability 0.99^2000 = 2e-9; their mean is within 0.01 of 1: 3.9 standard errors
+    # (0.4 / sqrt(12) / sqrt(2000) = 2.6e-3)
     assert ratios.min() < 1 - 0.98 * diy and ratios.max() > 1 + 0.98 * diy
     assert abs(ratios.mean() - 1.0) < 0.01
     assert inertia_draw(iy0, diy, 5) == inertia_draw(iy0, diy, 5)  # deterministic

@@ -51,16 +51,19 @@ def test_standard_form_converges_to_constant_disturbance():
     dh, s, x = run_observer("standard", (2.0, 2.0, 2.0), 1.0)
     err = np.abs(dh - D)
     k01 = 100  # t = 0.1 s
+    # after 20 time constants eps/phi what is left is the discrete bias (h/2) (A0 xdot)_i of the
+    # module docstring: at most 1.7e-5 on alpha and theta, 6.1e-4 on q (3 % of d_q) in this flight
     assert np.all(err[k01:, [0, 2]] < 1e-4)
-    assert np.all(err[k01:, 1] < 1.5e-3)           # the discrete bias, 3 % of d_q
-    assert np.all(err[-1] < 2e-4)                   # shrinks as the plant comes to rest
+    assert np.all(err[k01:, 1] < 1.5e-3)
+    assert np.all(err[-1] < 2e-4)                   # shrinks with xdot as the plant comes to rest
     # the sliding variable sits in the boundary layer at tanh(s/eps) = d/phi
     np.testing.assert_allclose(s[-1], 0.01 * np.arctanh(D / 2.0), rtol=0.05)
-    assert np.max(np.abs(x)) < 0.05  # the regulator kept the plant near trim
+    assert np.max(np.abs(x)) < 0.05  # the regulator kept the plant near trim (3 deg: the small-angle model)
 
 
 def test_standard_form_with_other_phi_and_eps():
-    # halving eps / doubling phi does not change the limit, only the time constant
+    # halving eps / doubling phi does not change the limit, only the time constant: the same
+    # discrete bias as above
     dh, _, _ = run_observer("standard", (4.0, 4.0, 4.0), 0.3, eps=0.005)
     assert np.all(np.abs(dh[100:] - D) < 1.5e-3)
 
@@ -71,6 +74,8 @@ def test_paper_form_converges_too():
     # requirement of the paper form: phi > |A0 x + d| all along
     assert np.max(np.abs(x @ a0.T + D)) < 2.0
     err = np.abs(dh - D)
+    # the paper form estimates A0 x + d through the same boundary layer: once the regulator has
+    # brought x to rest (its poles -2, -6, -20 1/s: e^-6 after 3 s) only the discrete bias is left
     assert np.all(err[-500:] < 3e-4)                # last 0.5 s
     assert err[-1, 1] < 0.2 * err[200, 1]           # still converging after the transient
 
@@ -80,15 +85,15 @@ def test_phi_below_disturbance_fails_on_that_channel(form):
     phi = (2.0, 0.03, 2.0)  # phi_q = 0.03 < |d_q| = 0.05
     dh, s, _ = run_observer(form, phi, 1.0)
     err = np.abs(dh - D)
-    assert err[-1, 1] > 0.015                       # never reaches d_q
+    assert err[-1, 1] > 0.015                       # never reaches d_q: stuck 0.02 short, at phi_q
     assert abs(dh[-1, 1]) <= 0.03 + 1e-12 or form == "paper"
-    assert abs(s[-1, 1]) > 2.0 * 0.01               # s_q left the boundary layer ...
+    assert abs(s[-1, 1]) > 2.0 * 0.01               # s_q left the boundary layer (|s| ~ eps = 0.01) ...
     assert abs(s[-1, 1]) > abs(s[500, 1])           # ... and keeps growing
     if form == "standard":
         # s_q ramps at about d_q - phi_q = 0.02 per second
         rate = (s[-1, 1] - s[500, 1]) / 0.5
         assert rate == pytest.approx(0.02, rel=0.1)
-        # the other channels are unaffected
+        # the other channels are unaffected: the discrete bias of the first test
         assert np.all(err[-1, [0, 2]] < 1e-4)
 
 
@@ -99,7 +104,9 @@ def test_sign_switching_takes_only_plus_minus_phi():
     assert np.all(np.isclose(mag, phi) | (mag == 0.0))
     # it chatters: the sign flips often, yet the mean is the disturbance
     flips = np.sum(np.diff(np.sign(dh[1:, 1])) != 0)
-    assert flips > 50
+    assert flips > 50  # a quarter of the 200 steps at least
+    # the mean of the +-phi_q switching that holds s_q at 0 is d_q (the equivalent control), to
+    # about one step's share of the 100 averaged: phi_q / 100 = 0.015
     assert np.mean(dh[100:, 1]) == pytest.approx(D[1], abs=0.02)
 
 

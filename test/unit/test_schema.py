@@ -33,6 +33,7 @@ def test_theta1_max_takes_a_number_for_all_three():
 
 
 def test_spec_defaults_of_control_md():
+    """The defaults docs/design.md states: sections 2.1-2.4 (gains), 3 (rate, substeps, filter), 4."""
     d = SCHEMA.defaults()
     assert d["cascade.w_theta"] == 2.0 and d["cascade.w_q"] == 20.0
     assert d["literal.k"] == (40.0, 0.6, 40.0)

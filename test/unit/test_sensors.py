@@ -37,6 +37,8 @@ def test_noise_is_white_gaussian_with_its_std_and_its_own_stream():
     s = Sensors(p)
     n = 20000
     draws = np.array([s.measure(k, np.zeros((1, 3)), 0.0)[0][0] for k in range(n)])
+    # 20000 draws: the sample std's standard error is 1/sqrt(2n) = 0.5 %, the mean's std/sqrt(n), a
+    # correlation's 1/sqrt(n) = 0.007; the bounds are 4 to 6 of them
     np.testing.assert_allclose(draws.std(axis=0), std, rtol=0.03)
     assert np.all(np.abs(draws.mean(axis=0)) < 4 * np.array(std) / np.sqrt(n))
     # independent channels, white in time
@@ -54,8 +56,10 @@ def test_the_truth_is_scored_and_the_measurements_recorded_offline():
     from hfv_control.sim.offline import simulate
     p = run_parameters("paper_ideal", law="nominal", sets={"duration_s": 6.0, "sensor.noise_std": [0.0, 0.0, 1e-3]})
     run = simulate(p)
-    assert np.std(run.x_meas[:, 2] - run.x[:, 2]) == pytest.approx(1e-3, rel=0.1)
-    assert run.score()["channels"]["theta"]["ess"] < 3e-3  # on the truth, not on the noisy measurement
+    assert np.std(run.x_meas[:, 2] - run.x[:, 2]) == pytest.approx(1e-3, rel=0.1)  # the std set, 6001 draws
+    # on the truth, not on the noisy measurement: the noise alone reaches about 3.5 std (3.5e-3)
+    # over the window's 2001 samples
+    assert run.score()["channels"]["theta"]["ess"] < 3e-3
 
 
 @pytest.mark.parametrize("seed", [0, 4, 123456789, 2 ** 40 + 1])
