@@ -1,7 +1,8 @@
 """Incremental NDI on the pitch-rate loop (laws ``indi`` and ``indi_observer``).
 
 The outer theta loop and the pitch-acceleration command are those of the
-cascade law (docs/design.md section 2; gains ``cascade.w_theta``, ``cascade.w_q``)::
+cascade law (:class:`~hfv_control.core.inversion.PitchAccelerationCommand`,
+docs/design.md section 2; gains ``cascade.w_theta``, ``cascade.w_q``)::
 
     q_cmd    = -w_theta (theta - theta_c) - dhat3
     qdot_cmd = -w_theta (q + dhat3) - dhat3_dot
@@ -60,28 +61,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from hfv_control.core.inversion import AffineInversion, Cascade
+from hfv_control.core.inversion import Cascade, PitchAccelerationCommand
 from hfv_kernels import K, rows
 from hfv_control.core.adaptive import LawError
 from hfv_control.core.base import ControllerBase
-
-
-class PitchAccelerationCommand(AffineInversion):
-    """``nu`` of the cascade law as an affine map of ``(x, r, dhat, delta)``::
-
-        nu = -(w_theta + w_q) q - w_q w_theta (theta - theta_c)
-             - (w_theta + w_q) dhat3 - dhat3_dot
-    """
-
-    name = "pitch_acceleration_command"
-
-    def __init__(self, *, w_theta: float, w_q: float):
-        wt, wq = w_theta, w_q
-        super().__init__(kx=np.array([0.0, -(wt + wq), -wq * wt]),
-                         kr=np.array([0.0, 0.0, wq * wt]),
-                         kd=np.array([0.0, 0.0, -(wt + wq)]),
-                         kdelta=np.array([0.0, 0.0, -1.0]))
-        self.w_theta, self.w_q = wt, wq
 
 
 class IndiController(ControllerBase):

@@ -1,6 +1,7 @@
-"""Baseline dynamic inversions (docs/design.md section 2).
+"""Baseline dynamic inversions (docs/design.md section 2) and the cascade's pitch-acceleration
+command, which INDI shares.
 
-Both laws are affine in ``(x, r, dhat, delta)``, so each is stored as four
+Each is affine in ``(x, r, dhat, delta)``, so each is stored as four
 gain vectors: ``u_ndi = kx.x + kr.r + kd.dhat + kdelta.delta``. They work on
 batches: ``x``, ``dhat``, ``delta`` of shape (N, 3), ``r`` of shape (3,) or
 (N, 3), result (N,). ``r = [alpha_c, q_c, theta_c]``; commands are piecewise
@@ -37,17 +38,33 @@ class AffineInversion:
         return a0 + np.outer(b0, self.kx)
 
 
-class Cascade(AffineInversion):
-    """Two-time-scale NDI in theta mode (the default law)::
+class PitchAccelerationCommand(AffineInversion):
+    """The cascade's outer theta loop and pitch-acceleration command ``nu`` (docs/design.md
+    section 2.1), which the cascade inverts through the nominal q row and INDI increments
+    towards (:mod:`hfv_control.core.indi`)::
 
         q_cmd    = -w_theta (theta - theta_c) - dhat3
         qdot_cmd = -w_theta (q + dhat3) - dhat3_dot
         nu       = qdot_cmd - w_q (q - q_cmd)
-        u        = (nu - A0[1] x - dhat2) / B0[1]
 
-    Expanded: ``nu = -(w_theta + w_q) q - w_q w_theta (theta - theta_c)
-    - (w_theta + w_q) dhat3 - dhat3_dot``.
+    as an affine map of ``(x, r, dhat, delta)``: ``nu = -(w_theta + w_q) q - w_q w_theta
+    (theta - theta_c) - (w_theta + w_q) dhat3 - dhat3_dot``.
     """
+
+    name = "pitch_acceleration_command"
+
+    def __init__(self, *, w_theta: float, w_q: float):
+        wt, wq = w_theta, w_q
+        super().__init__(kx=np.array([0.0, -(wt + wq), -wq * wt]),
+                         kr=np.array([0.0, 0.0, wq * wt]),
+                         kd=np.array([0.0, 0.0, -(wt + wq)]),
+                         kdelta=np.array([0.0, 0.0, -1.0]))
+        self.w_theta, self.w_q = wt, wq
+
+
+class Cascade(AffineInversion):
+    """Two-time-scale NDI in theta mode (the default law): the :class:`PitchAccelerationCommand`
+    ``nu`` through the q row of the nominal model, ``u = (nu - A0[1] x - dhat2) / B0[1]``."""
 
     name = "cascade"
 
@@ -55,15 +72,11 @@ class Cascade(AffineInversion):
         if b0[1] == 0.0:
             raise LawError("cascade NDI needs B0[1] != 0: the nominal model has no elevator pitch authority"
                            " (aero.cm_de, or a vehicle whose dynamic pressure rounds it to 0)")
-        wt, wq = w_theta, w_q
+        nu = PitchAccelerationCommand(w_theta=w_theta, w_q=w_q)
         b1 = b0[1]
-        super().__init__(
-            kx=(np.array([0.0, -(wt + wq), -wq * wt]) - a0[1]) / b1,
-            kr=np.array([0.0, 0.0, wq * wt]) / b1,
-            kd=np.array([0.0, -1.0, -(wt + wq)]) / b1,
-            kdelta=np.array([0.0, 0.0, -1.0]) / b1,
-        )
-        self.w_theta, self.w_q = wt, wq
+        super().__init__(kx=(nu.kx - a0[1]) / b1, kr=nu.kr / b1, kd=(nu.kd - np.array([0.0, 1.0, 0.0])) / b1,
+                         kdelta=nu.kdelta / b1)
+        self.w_theta, self.w_q = w_theta, w_q
 
 
 class PaperLiteral(AffineInversion):
