@@ -4,11 +4,12 @@ limits (``elevator_delay_steps``, ``elevator_bandwidth_rad_s``, ``elevator_dampi
 
 Over period k the plant flies :meth:`Actuator.step` of the command ``u_k``: the command of
 ``delay`` periods ago (0 before there is one) drives the servo ``delta'' = w^2 (c - delta) -
-2 zeta w delta'`` (discretised exactly over the period, the command held), the elevator flown
-is the servo's position at the period's end, moved at most ``rate * h`` from the last flown
-value and clipped to the deflection limit. With the servo off (bandwidth 0) the command passes
-straight to the limits. One implementation (:func:`hfv_kernels.step.actuator_step`) for the
-plant node, the offline flights and the laws' model of the actuator.
+2 zeta w delta'`` (discretised exactly over the period, the command held: :func:`servo_map`),
+the elevator flown is the servo's position at the period's end, moved at most ``rate * h``
+from the last flown value and clipped to the deflection limit. With the servo off (bandwidth
+0) the command passes straight to the limits. One implementation
+(:func:`hfv_kernels.step.actuator_step`) for the plant node, the offline flights and the
+laws' model of the actuator.
 """
 from __future__ import annotations
 
@@ -20,6 +21,21 @@ import numpy as np
 from hfv_kernels import K as kernels, rows
 
 
+def servo_map(bandwidth_rad_s: float, damping: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """The servo's exact map over one period ``h``, its command held (zero-order hold):
+    ``[delta, delta']_{k+1} = Ad [delta, delta']_k + Bd c_k`` (``Ad`` 2x2, ``Bd`` (2,)) for
+    ``delta'' = w^2 (c - delta) - 2 zeta w delta'``, from the matrix exponential of the servo
+    augmented with the held command. The one discretisation of the servo: the plant's and the
+    laws' :class:`Actuator` step with it, and hfv-analyze samples its loops with it
+    (:mod:`hfv_control.sim.analysis`)."""
+    w, z = bandwidth_rad_s, damping
+    m = np.zeros((3, 3))
+    m[0, 1], m[1, 0], m[1, 1], m[1, 2] = 1.0, -w * w, -2.0 * z * w, w * w
+    from scipy.linalg import expm  # here: importing scipy costs a node half a second at start-up
+    e = expm(m * h)
+    return e[:2, :2], e[:2, 2]
+
+
 class Actuator:
     """Limits ``limit_rad`` (|u|) and ``step_rad`` (per period), a delay of ``delay_steps``
     periods and a servo of ``bandwidth_rad_s`` (0: none) and ``damping`` over a period ``h``."""
@@ -28,14 +44,7 @@ class Actuator:
                  damping: float = 0.7, h: float = 1e-3, rate_rad_s: float = 0.0):
         self.limit, self.step_rad, self.delay = float(limit_rad), float(step_rad), int(delay_steps)
         self.bandwidth, self.damping, self.h = float(bandwidth_rad_s), float(damping), float(h)
-        ad, bd = np.eye(2), np.zeros(2)
-        if self.bandwidth > 0.0:  # exact ZOH of [delta, delta'] with the command held over h
-            w, z = self.bandwidth, self.damping
-            m = np.zeros((3, 3))
-            m[0, 1], m[1, 0], m[1, 1], m[1, 2] = 1.0, -w * w, -2.0 * z * w, w * w
-            from scipy.linalg import expm  # here: importing scipy costs a node half a second at start-up
-            e = expm(m * h)
-            ad, bd = e[:2, :2], e[:2, 2]
+        ad, bd = servo_map(self.bandwidth, self.damping, h) if self.bandwidth > 0.0 else (np.eye(2), np.zeros(2))
         self.cfg = kernels.as_cfg([self.limit, self.step_rad, self.delay, 1.0 if self.bandwidth > 0.0 else 0.0,
                                    *ad.ravel(), *bd, float(rate_rad_s)])
         self.reset()

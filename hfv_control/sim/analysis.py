@@ -35,8 +35,9 @@ Two domains:
   (:class:`hfv_plant.integrate.LinearRK4`, ``x_{k+1} = Phi x_k + Gamma B u_k``),
   the Euler observer, the filtered backward difference of ``dhat``, INDI's
   ``u_{k-1}`` as ``z^-1``; delays exact (``z^-n``); the servo sampled exactly
-  (zero-order hold) with the elevator flown over period k its position at the
-  end of the period.
+  (zero-order hold, :func:`hfv_plant.actuator.servo_map`, the map the simulator
+  steps with) with the elevator flown over period k its position at the end of
+  the period.
 - ``continuous``: the design view: the plant ``(A, B)``, the observer
   ``z_dot = A0 x + B0 u + (phi/eps)(x - z)``, the ``dhat`` derivative as
   ``s/(tau s + 1)``, INDI from the elevator flown as the textbook continuous
@@ -56,6 +57,7 @@ from typing import Any, Mapping, Sequence
 import control
 import numpy as np
 
+from hfv_plant.actuator import servo_map
 from hfv_plant.integrate import LinearRK4
 from hfv_plant.plant import build_plant
 
@@ -192,7 +194,8 @@ def _model_actuator(p: Mapping[str, Any], h: float, dt: float, pade_order: int) 
 def _actuator(p: Mapping[str, Any], h: float, dt: float, qdot: bool, prefix: str = "") -> control.StateSpace:
     """Command -> elevator flown (and, discrete with ``qdot``, the elevator flown over the last period).
 
-    Discrete: the servo is sampled exactly (ZOH of the delayed command); the elevator
+    Discrete: the servo is sampled exactly (ZOH of the delayed command) by the map the simulator
+    steps with (:func:`hfv_plant.actuator.servo_map`, state ``[delta, delta']``); the elevator
     flown over period k is its position at the end of the period, ``C xi_{k+1} =
     C Ad xi_k + C Bd u_k``, so an infinitely fast servo is the ideal actuator; the
     position at ``t_k``, ``C xi_k``, is what flew over period k-1 (INDI's qdot sees it).
@@ -204,11 +207,11 @@ def _actuator(p: Mapping[str, Any], h: float, dt: float, qdot: bool, prefix: str
             return control.ss([], [], [], [[1.0]], dt)
         ad, bd, cs = np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1))
     else:
-        servo = control.ss(control.tf([w * w], [1.0, 2.0 * float(p[prefix + "elevator_damping"]) * w, w * w]))
+        zeta = float(p[prefix + "elevator_damping"])
         if not dt:
-            return servo
-        servo = servo.sample(h, "zoh")
-        ad, bd, cs = servo.A, servo.B, servo.C
+            return control.ss(control.tf([w * w], [1.0, 2.0 * zeta * w, w * w]))
+        ad, bd = servo_map(w, zeta, h)
+        bd, cs = bd[:, None], np.array([[1.0, 0.0]])
     if qdot:
         return control.ss(ad, bd, np.vstack([cs @ ad, cs]), np.vstack([cs @ bd, [[0.0]]]), dt)
     return control.ss(ad, bd, cs @ ad, cs @ bd, dt)

@@ -165,6 +165,12 @@ def test_nominal_discrete_poles_and_gain_bounds_from_rk4():
     ("hybrid", {"control_rate_hz": 500.0, "physics_substeps": 3}),
     ("indi", {"indi.filter_tau_s": 0.01}),
     ("indi_observer", {"indi.filter_tau_s": 0.01, "observer.phi": [1.0, 3.0, 2.5]}),
+    # the servo sampled by the map the simulator steps with (no delay here: its chain of poles at
+    # z = 0 is defective, their rounding eps^(1/n) above the poles' 1e-6)
+    ("hybrid", {"elevator_bandwidth_rad_s": 60.0}),
+    ("indi_observer", {"elevator_bandwidth_rad_s": 60.0, "elevator_damping": 0.5}),
+    ("indi", {"elevator_bandwidth_rad_s": 60.0, "indi.u_source": "model", "model.actuator": "custom",
+              "model.elevator_bandwidth_rad_s": 40.0}),
 ])
 def test_discrete_model_is_the_simulator(law, sets):
     """Every law: the linear discrete loop, flown, is simulate(p) (MRAC frozen by zero adaptation
