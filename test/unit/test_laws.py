@@ -147,7 +147,7 @@ SCHEME_CASES = [
                                "model.elevator_bandwidth_rad_s": 40.0, "model.elevator_delay_steps": 2,
                                "adaptive.sigma": 3.0, "adaptive.emod": 0.5}),
     ("paper_harsh", "hybrid", {"elevator_bandwidth_rad_s": 60.0, "adaptive.hedging": False, "duration_s": 0.6}),
-    # the servo deep in its limits: the rate bound and the stop
+    # the servo against its 0.1 deg stop for a third of the flight
     ("paper_harsh", "hybrid", {"elevator_limit_deg": 0.1, "elevator_bandwidth_rad_s": 60.0,
                                "elevator_rate_limit_deg_s": 5.0}),
     # every law behind paper_realistic's servo, transport delay, limits and noisy, late sensors
@@ -163,11 +163,38 @@ SCHEME_CASES = [
 ]
 
 
+#: paper_realistic with limits that bite (its 25 deg and 60 deg/s never do), every law: the rate
+#: bound, and for the observer's laws, whose commands carry the sensor noise at 200 rad/s, the
+#: deflection stop too (law, sets, whether the stop is reached)
+LIMITED_CASES = [
+    *[(law, {"elevator_limit_deg": 0.1, "elevator_rate_limit_deg_s": 1.0}, False)
+      for law in ("nominal", "adaptive", "indi")],
+    ("paper_literal", {"elevator_limit_deg": 0.1, "elevator_rate_limit_deg_s": 0.25}, False),
+    *[(law, {"elevator_limit_deg": 0.25, "elevator_rate_limit_deg_s": 6.0}, True) for law in ("hybrid", "indi_observer")],
+]
+
+
 @pytest.mark.parametrize("scenario,law,sets", SCHEME_CASES)
 def test_simulator_follows_section5_scheme(scenario, law, sets):
     """The whole flight against spec_reference.reference_run (the scheme, the laws, the
     actuator and the sensors written a second time from docs/design.md)."""
-    p = run_parameters(scenario, law=law, sets=dict({"duration_s": 3.0}, **sets))
+    follows_the_reference(run_parameters(scenario, law=law, sets=dict({"duration_s": 3.0}, **sets)))
+
+
+@pytest.mark.parametrize("law,sets,stopped", LIMITED_CASES)
+def test_simulator_follows_section5_scheme_in_the_limits(law, sets, stopped):
+    """The same with the limits biting, so that the rate clamp and the stop rule are compared and
+    not only configured: the rate bound more than 10 times, the deflection stop where stated."""
+    p = run_parameters("paper_realistic", law=law, sets=dict({"duration_s": 3.0}, **sets))
+    flown = follows_the_reference(p)
+    steps = np.abs(np.diff(np.concatenate([[0.0], flown])))
+    assert np.sum(np.isclose(steps, np.radians(p["elevator_rate_limit_deg_s"]) * 1e-3, rtol=1e-9)) > 10
+    assert (np.sum(np.abs(flown) == np.radians(p["elevator_limit_deg"])) > 10) == stopped
+
+
+def follows_the_reference(p):
+    """Assert ``simulate(p)`` is ``spec_reference.reference_run(p)``; returns the elevator flown."""
+    law = p["law"]
     run = simulate(p)
     n = step_count(p)
     assert run.x.shape == (n + 1, 3)
@@ -190,6 +217,7 @@ def test_simulator_follows_section5_scheme(scenario, law, sets):
     # the run moved (the comparison is not between two zero arrays)
     assert np.max(np.abs(run.x[:, 2])) > 1e-3 or law == "paper_literal"
     assert np.max(np.abs(run.u)) > 1e-5
+    return ref["u_applied"]
 
 
 def test_time_axis_and_disturbance_record():
