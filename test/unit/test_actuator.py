@@ -10,6 +10,7 @@ from hfv_control.sim.scenarios import run_parameters
 from hfv_control.sim.offline import simulate
 from hfv_plant.plant import PlantStepper, build_plant
 from hfv_plant.actuator import Actuator
+from spec_reference import ReferenceActuator
 
 
 def test_limits_clip_the_rate_first_then_the_deflection():
@@ -58,13 +59,16 @@ def test_indi_increments_from_the_flown_elevator_so_a_saturated_command_does_not
     lim = math.radians(0.1)  # below the 0.135 deg the unlimited flight uses: it saturates
     p = run_parameters("paper_harsh", law="indi_observer", sets={"duration_s": 10.0, "elevator_limit_deg": 0.1})
     run = simulate(p)
-    # one increment from what is flown: never far beyond the limit
+    # one increment from what is flown: never far beyond the limit (docs/design.md section 2.5:
+    # the command stays under 0.19 deg)
     assert np.nanmax(np.abs(run.u)) < 2.0 * lim
     # the same flight with the increment taken from its own last command (the windup)
     wound = simulate(dict(p, **{"indi.u_source": "command"}))
     # ... and from the law's model of the actuator (here the plant's): as from what is flown
     modelled = simulate(dict(p, **{"indi.u_source": "model"}))
     np.testing.assert_array_equal(modelled.u, run.u)
+    # docs/design.md section 2.5: the wound-up command reaches 27 deg (270 limits), the overshoot
+    # 42 % against 21 % from the flown elevator
     assert np.nanmax(np.abs(wound.u)) > 100.0 * lim
     assert run.score()["channels"]["theta"]["ov_pct"] < 0.6 * wound.score()["channels"]["theta"]["ov_pct"]
 
@@ -78,8 +82,9 @@ def test_the_observer_models_the_flown_elevator_so_saturation_is_not_a_disturban
     free = simulate(run_parameters("paper_harsh", law="hybrid", sets={"duration_s": 10.0}))
     p = run_parameters("paper_harsh", law="hybrid", sets={"duration_s": 10.0, "elevator_limit_deg": 0.1})
     limited = simulate(p)
-    assert np.sum(limited.u_applied[:-1] != limited.u[:-1]) > 1000
+    assert np.sum(limited.u_applied[:-1] != limited.u[:-1]) > 1000  # a tenth of the flight saturated at least
     commanded = simulate(dict(p, **{"model.actuator": "none"}))  # the same flight, the observer fed the commands
+    # docs/design.md section 6: 0.21 with the flown elevator, 2.1 fed the commands, 0.063 unlimited
     assert dhat2_error(limited) < 5.0 * dhat2_error(free)
     assert dhat2_error(commanded) > 20.0 * dhat2_error(free)
 
@@ -104,7 +109,8 @@ def test_the_servo_is_the_exact_second_order_step_response():
         t = (k + 1) * h
         want = 1 - math.exp(-z * w * t) * (math.cos(wd * t) + z / math.sqrt(1 - z * z) * math.sin(wd * t))
         assert act.fly(np.array([1.0]))[0] == pytest.approx(want, abs=1e-12)
-    # a fast servo tends to the ideal actuator
+    # a fast servo tends to the ideal actuator: critically damped, 1 - (1 + w h) e^{-w h} = 1 - 11 e^-10
+    # after one period
     fast = Actuator(0.0, 0.0, bandwidth_rad_s=1e4, damping=1.0, h=h)
     assert fast.fly(np.array([1.0]))[0] == pytest.approx(1.0, abs=1e-3)
 
@@ -125,3 +131,32 @@ def test_defaults_leave_the_actuator_ideal():
     assert not act.active
     u = np.array([0.3])
     assert act.fly(u) is not None and act.fly(u)[0] == 0.3
+
+
+@pytest.mark.parametrize("sets", [
+    {"elevator_delay_steps": 4},
+    {"elevator_bandwidth_rad_s": 60.0, "elevator_damping": 0.7},
+    {"elevator_limit_deg": 0.5, "elevator_rate_limit_deg_s": 40.0},
+    {"elevator_delay_steps": 5, "elevator_bandwidth_rad_s": 60.0, "elevator_limit_deg": 0.5,
+     "elevator_rate_limit_deg_s": 40.0},
+    {"elevator_delay_steps": 2, "elevator_bandwidth_rad_s": 300.0, "elevator_damping": 0.3, "elevator_limit_deg": 0.3},
+])
+def test_the_actuator_follows_the_spec_reference(sets):
+    """spec_reference.ReferenceActuator, written from docs/design.md section 3.1 (delay line, the
+    servo's exact map, the rate then the deflection limit, the servo stopped against the stop),
+    flies the same elevator for random commands around the limits, to rounding (1e-14 rad on
+    commands of 1e-2 rad); the limits do bite, and with the servo on each time the deflection
+    limit does, the servo is against its stop."""
+    p = run_parameters("paper_harsh", sets=sets)
+    act, ref = Actuator.from_params(p, 1_000_000), ReferenceActuator(p, 1e-3)
+    rng = np.random.default_rng(5)
+    commands = np.repeat(rng.normal(scale=math.radians(1.0), size=100), 10)  # held 10 periods each
+    flown = np.array([act.fly(np.array([c]))[0] for c in commands])
+    want = np.array([ref.fly(c) for c in commands])
+    np.testing.assert_allclose(flown, want, rtol=0, atol=1e-14)
+    assert np.ptp(flown) > math.radians(0.2)
+    if p["elevator_limit_deg"]:
+        assert np.sum(np.abs(want) == math.radians(p["elevator_limit_deg"])) > 50
+    if p["elevator_rate_limit_deg_s"]:
+        steps = np.abs(np.diff(np.concatenate([[0.0], want])))
+        assert np.sum(np.isclose(steps, math.radians(p["elevator_rate_limit_deg_s"]) * 1e-3, rtol=1e-12)) > 20

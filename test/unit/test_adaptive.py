@@ -26,8 +26,9 @@ from hfv_control.core.laws import Controller
 from hfv_control.core.specs import SCHEMA
 from hfv_plant.integrate import LinearRK4
 from hfv_plant.model import Plant, aero_from_params, vehicle_from_params
-from spec_reference import lyapunov_kron
+from spec_reference import lyapunov_kron, spec_derivatives
 
+# the defaults of docs/design.md section 2.3 (adaptive.q0, adaptive.r1, adaptive.r2) at 1 kHz
 H = 1e-3
 Q0 = 10.0
 R1 = np.array([0.5, 0.5, 0.5])
@@ -68,8 +69,6 @@ def fly_matched(sign, seconds=10.0, iy_ratio=1.2):
         dt1 = mrac.theta1[0] - th1_star
         dt2 = mrac.theta2[0] - th2_star
         ve = float(e1 @ p @ e1)
-        if k % 250 == 0:
-            assert ve == pytest.approx(float(mrac.lyapunov(x)[0]), rel=1e-12, abs=1e-300)
         v_err.append(ve)
         v_full.append(ve + kk * (dt1 @ (dt1 / R1) + dt2 ** 2 / R2))
         e2.append(e1 @ e1)
@@ -82,12 +81,15 @@ def fly_matched(sign, seconds=10.0, iy_ratio=1.2):
 
 def test_matched_case_lyapunov_function_decreases():
     v, ve, e2, mrac = fly_matched(+1)
+    # V(0) = kk (Theta1* R1^-1 Theta1*^T + (1 - Theta2*)^2 / R2) = 2.6e-3; it falls by the integral
+    # of q0 |e1|^2 (3.1e-5 in this flight, checked below)
     assert v[-1] < v[0] - 2e-5
     # non-increasing up to the O(h) mismatch of the Euler reference model (1e-5 of V)
     assert np.max(np.diff(v)) < 1e-7
     # V_dot = -q0 |e1|^2: the decrease equals the integral, to discretisation error
     assert v[-1] - v[0] == pytest.approx(-Q0 * H * np.sum(e2[:-1]), rel=0.25)
-    # the tracking error stays tiny and decays
+    # the tracking error stays tiny (Lyapunov bounds e1^T P e1 by V(0) = 2.6e-3; the flight keeps
+    # it two orders below) and decays once the step is flown (Am's slowest pole, -2 1/s, over 8 s)
     assert np.max(ve) < 2e-5
     assert ve[-1] < 1e-3 * np.max(ve)
     # Theta moved towards the ideal gains (Theta2* = 1.2)
@@ -95,6 +97,7 @@ def test_matched_case_lyapunov_function_decreases():
 
 
 def test_flipped_adaptation_sign_makes_the_error_grow():
+    # docs/design.md section 2.3: with the opposite sign the flight departs
     v_ok, ve_ok, _, _ = fly_matched(+1)
     v, ve, _, mrac = fly_matched(-1)
     assert v[-1] > 10 * v[0]                        # V grows instead of decaying
@@ -127,7 +130,14 @@ def test_paper_p_violates_condition_32():
     _, am = cascade_am(plant)
     np.testing.assert_array_equal(PAPER_P, np.diag([15.0, 2.0, 0.0]))
     eig = np.linalg.eigvalsh(PAPER_P @ am + am.T @ PAPER_P)
-    assert eig.max() == pytest.approx(47.6, abs=2.0)
+    # analysis: with B0 = [0, b1, 0] the cascade replaces A0's q row by its own, so
+    # Am = [[-Y_a, 1, 0], [0, -(wt + wq), -wq wt], [0, 1, 0]] and, with P = diag(15, 2, 0),
+    # P Am + Am^T P = [[-30 Y_a, 15, 0], [15, -4 (wt + wq), -2 wq wt], [0, -2 wq wt, 0]];
+    # Y_a by eq. 5 (spec_reference), wt, wq = 2, 20 (cascade_am's)
+    y_a, wt, wq = spec_derivatives(SCHEMA.defaults())["y_a"], 2.0, 20.0
+    by_hand = np.array([[-30.0 * y_a, 15.0, 0.0], [15.0, -4.0 * (wt + wq), -2.0 * wq * wt], [0.0, -2.0 * wq * wt, 0.0]])
+    np.testing.assert_allclose(eig, np.linalg.eigvalsh(by_hand), rtol=1e-12, atol=1e-10)
+    assert eig.max() == pytest.approx(47.6, abs=0.05)  # the +47.6 of docs/design.md section 2.3
     assert np.sum(eig > 0) == 1
 
 

@@ -12,8 +12,8 @@ from hfv_control.sim import analysis
 from hfv_control.sim.offline import simulate
 from hfv_control.sim.scenarios import run_parameters
 from hfv_control.tools import analyze as cli
-from hfv_plant.integrate import rk4_zoh
 from hfv_plant.plant import build_plant, period_ns
+from spec_reference import rk4
 
 LINEAR_LAWS = [law for law, spec in LAWS.items() if spec.inversion != "paper_literal"]
 FROZEN = {"adaptive.r1": [0.0, 0.0, 0.0], "adaptive.r2": 0.0}  # the simulator's MRAC held at Theta1 = 0, Theta2 = 1
@@ -56,6 +56,34 @@ def linear_flight(p, domain="discrete"):
     r = np.radians([p["alpha_c_deg"], p["q_c_deg_s"], p["theta_c_deg"]])
     y = control.forced_response(cl, T=np.arange(n) * h, U=np.tile(r[:, None], (1, n)), X0=xs0).outputs
     return loop, cl, y[:3].T, y[3]
+
+
+def delay_margin_by_hand(loop):
+    """Second computation of a discrete loop's delay margin, without python-control's margins:
+    ``L(e^{jwh}) = C (zI - A)^-1 B + D`` from the loop's matrices with numpy, each gain crossover
+    ``|L| = 1`` bracketed on a dense grid up to the Nyquist frequency and refined by brentq,
+    then the smallest ``((180 deg + arg L) mod 360 deg) / w`` (what a pure delay must turn)."""
+    a, b, c, d = (np.asarray(m) for m in (loop.A, loop.B, loop.C, loop.D))
+    eye = np.eye(a.shape[0])
+
+    def ell(w):
+        return (c @ np.linalg.solve(np.exp(1j * w * loop.dt) * eye - a, b) + d)[0, 0]
+
+    w = np.geomspace(1e-2, np.pi / loop.dt * (1 - 1e-9), 20001)
+    above = np.array([abs(ell(v)) > 1.0 for v in w])
+    crossovers = [brentq(lambda v: abs(ell(v)) - 1.0, w[i], w[i + 1], xtol=1e-14, rtol=1e-15)
+                  for i in np.flatnonzero(above[:-1] != above[1:])]
+    return min(np.remainder(np.angle(ell(wc)) + np.pi, 2 * np.pi) / wc for wc in crossovers)
+
+
+def periods_of_delay_to_instability(loop):
+    """A third computation: the fewest whole periods ``n`` of extra delay at the elevator that
+    leave a pole of ``feedback(L z^-n, 1)`` on or outside the unit circle; the delay margin lies
+    between ``(n - 1) h`` and ``n h``, since ``z^-n`` on the unit circle is the delay ``n h``."""
+    n = 0
+    while np.max(np.abs(control.feedback(loop * control.tf([1.0], [1.0] + [0.0] * n, loop.dt), 1).poles())) < 1.0:
+        n += 1
+    return n
 
 
 def test_nominal_continuous_margins_by_hand():
@@ -104,7 +132,7 @@ def test_nominal_continuous_margins_by_hand():
 
 def test_nominal_discrete_poles_and_gain_bounds_from_rk4():
     """(b) The sampled loop's poles are eig(Phi + Gamma B kx), Phi and Gamma rebuilt from the
-    generic RK4 (hfv_plant.integrate.rk4_zoh) on the basis vectors; the gain bounds are where
+    spec reference's generic RK4 on the basis vectors; the gain bounds are where
     the spectral radius of Phi + k Gamma B kx crosses 1."""
     p = run_parameters("paper_ideal", law="nominal")
     plant = build_plant(p)
@@ -112,7 +140,8 @@ def test_nominal_discrete_poles_and_gain_bounds_from_rk4():
     h = period_ns(p["control_rate_hz"]) * 1e-9
 
     def step(x, w):
-        return rk4_zoh(lambda xx, ww: a @ xx + ww, x, w, h, p["physics_substeps"])
+        n = p["physics_substeps"]
+        return rk4(lambda xx: a @ xx + w, x, h / n, n)
 
     phi = np.column_stack([step(e, np.zeros(3)) for e in np.eye(3)])
     gam_b = step(np.zeros(3), b)
@@ -136,6 +165,12 @@ def test_nominal_discrete_poles_and_gain_bounds_from_rk4():
     ("hybrid", {"control_rate_hz": 500.0, "physics_substeps": 3}),
     ("indi", {"indi.filter_tau_s": 0.01}),
     ("indi_observer", {"indi.filter_tau_s": 0.01, "observer.phi": [1.0, 3.0, 2.5]}),
+    # the servo sampled by the map the simulator steps with (no delay here: its chain of poles at
+    # z = 0 is defective, their rounding eps^(1/n) above the poles' 1e-6)
+    ("hybrid", {"elevator_bandwidth_rad_s": 60.0}),
+    ("indi_observer", {"elevator_bandwidth_rad_s": 60.0, "elevator_damping": 0.5}),
+    ("indi", {"elevator_bandwidth_rad_s": 60.0, "indi.u_source": "model", "model.actuator": "custom",
+              "model.elevator_bandwidth_rad_s": 40.0}),
 ])
 def test_discrete_model_is_the_simulator(law, sets):
     """Every law: the linear discrete loop, flown, is simulate(p) (MRAC frozen by zero adaptation
@@ -223,6 +258,7 @@ def test_delays_and_servo():
             assert late["delay_margin_s"] == pytest.approx(base["delay_margin_s"] - n * h, rel=rel)
             assert late["phase_margin_deg"] == pytest.approx(
                 base["phase_margin_deg"] - np.degrees(base["crossover_rad_s"] * n * h), rel=rel)
+        # analysis: a 1e6 rad/s servo lags by about 2 zeta / w = 1.4 us, 1e-3 deg at the 10.9 rad/s crossover
         fast = analysis.analyze({**p, "elevator_bandwidth_rad_s": 1e6, "elevator_damping": 0.7}, domain)
         assert fast["gain_margin_low"] == pytest.approx(base["gain_margin_low"], rel=1e-3)
         assert fast["phase_margin_deg"] == pytest.approx(base["phase_margin_deg"], abs=1e-2)
@@ -294,16 +330,33 @@ def test_indi_from_the_flown_elevator_is_the_ndi_when_the_model_is_exact():
 
 
 def test_adaptation_final_explains_the_realistic_divergence(capsys):
-    """Frozen at its start, the hybrid law keeps 22.7 ms of delay margin in paper_realistic. Flown
+    """Frozen at its start, the hybrid law keeps 22.74 ms of delay margin in paper_realistic. Flown
     as the paper prints it (no hedging, no leakage, the box |Theta1_i| <= 1, Theta2 in [0.5, 2]),
     the servo's lag swings Theta2 and Theta1 and at the Theta its flight ends with the loop is
     unstable, which is why that flight diverges; with the scenario's hedging, leakage and box the
     final loop keeps at least the 15 ms of delay margin issue 22 asks for. In paper_harsh the
-    final Theta keeps it stable."""
+    final Theta keeps it stable. Each margin the tool prints is checked against
+    :func:`delay_margin_by_hand` and :func:`periods_of_delay_to_instability` of the same loop."""
+    def loop_at(scenario, final):
+        p = run_parameters(scenario, law="hybrid")
+        theta = None
+        if final:  # the Theta the scenario's offline flight ends with (hfv-analyze --adaptation final)
+            run = simulate(p)
+            theta = (run.theta1[-1], float(run.theta2[-1]))
+        return analysis.build_loop(p, "discrete", theta=theta).open_loop
+
+    def check(margin, loop):
+        # rel 1e-7: python-control finds the crossover on an interpolated response, brentq on the exact one
+        assert margin == pytest.approx(delay_margin_by_hand(loop), rel=1e-7)
+        n = periods_of_delay_to_instability(loop)
+        assert (n - 1) * loop.dt < margin < n * loop.dt
+
     args = ["--scenario", "paper_realistic", "--law", "hybrid", "--domain", "discrete", "--json", "-"]
     assert cli.main(args) == 0
     start = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
-    assert start["delay_margin_s"] == pytest.approx(22.74e-3, abs=0.01e-3)
+    check(start["delay_margin_s"], loop_at("paper_realistic", False))
+    # the 22.74 ms docs/analysis.md ("Behind a real actuator") and docs/scorecard.md print
+    assert start["delay_margin_s"] == pytest.approx(22.74e-3, abs=0.005e-3)
     printed = ["--set", "adaptive.hedging=false", "--set", "adaptive.sigma=0", "--set", "adaptive.theta1_max=1",
                "--set", "adaptive.theta2_min=0.5", "--set", "adaptive.theta2_max=2"]
     assert cli.main(args + ["--adaptation", "final"] + printed) == 0
@@ -312,10 +365,11 @@ def test_adaptation_final_explains_the_realistic_divergence(capsys):
     assert cli.main(args + ["--adaptation", "final"]) == 0
     final = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
     assert final["delay_margin_s"] >= 15e-3 and final["projection_box"]["stable"]
+    check(final["delay_margin_s"], loop_at("paper_realistic", True))
     assert cli.main(["--scenario", "paper_harsh", "--law", "hybrid", "--domain", "discrete",
                      "--adaptation", "final", "--json", "-"]) == 0
     harsh = json.loads(capsys.readouterr().out)["hybrid"]["discrete"]
-    assert harsh["delay_margin_s"] == pytest.approx(7.21e-3, abs=0.01e-3)
+    check(harsh["delay_margin_s"], loop_at("paper_harsh", True))
 
 
 def test_bode_nyquist_figure_reads_in_db_and_degrees_one_colour_a_domain_and_names_markers_off_view():
@@ -349,7 +403,9 @@ def test_bode_nyquist_figure_reads_in_db_and_degrees_one_colour_a_domain_and_nam
     (x0, x1), (y0, y1) = nyq.get_xlim(), nyq.get_ylim()
     assert x0 < -1.0 < x1 and y0 < 0.0 < y1 and "-1" in lines[nyq]
     shown = [ln for label, ln in lines[nyq].items() if "-1/k" in label]
-    assert [ln.get_label() for ln in shown] == ["discrete: -1/k = -0.125 (k = 7.985)"]
+    high = results["hybrid"]["discrete"]["gain_margin_high"]  # 7.985: docs/analysis.md's table
+    assert [ln.get_label() for ln in shown] == [f"discrete: -1/k = {-1 / high:.3g} (k = {high:.4g})"]
+    assert f"{high:.4g}" == "7.985"
     assert all(x0 < ln.get_xdata()[0] < x1 for ln in shown)
     note = [t.get_text() for t in nyq.texts if t.get_text().startswith("outside the view:")]
     lows = {d: results["hybrid"][d]["gain_margin_low"] for d in analysis.DOMAINS}

@@ -87,7 +87,7 @@ def test_cascade_nominal_poles(wt, wq, mu_ide_deg, cm_ad):
     eig = np.sort(np.linalg.eigvals(am).real)
     np.testing.assert_allclose(eig, np.sort([a0[0, 0], -wt, -wq]), rtol=1e-7, atol=1e-7)
     if mu_ide_deg == 0.0:
-        assert a0[0, 0] == pytest.approx(-6.00, rel=2e-3)  # -Y_a
+        assert a0[0, 0] == pytest.approx(-6.00, rel=2e-3)  # -Y_a, 5.9987 1/s in docs/design.md section 1.6
 
 
 def test_cascade_compact_gains_equal_the_explicit_law():
@@ -147,20 +147,66 @@ SCHEME_CASES = [
                                "model.elevator_bandwidth_rad_s": 40.0, "model.elevator_delay_steps": 2,
                                "adaptive.sigma": 3.0, "adaptive.emod": 0.5}),
     ("paper_harsh", "hybrid", {"elevator_bandwidth_rad_s": 60.0, "adaptive.hedging": False, "duration_s": 0.6}),
+    # the servo against its 0.1 deg stop for a third of the flight
+    ("paper_harsh", "hybrid", {"elevator_limit_deg": 0.1, "elevator_bandwidth_rad_s": 60.0,
+                               "elevator_rate_limit_deg_s": 5.0}),
+    # every law behind paper_realistic's servo, transport delay, limits and noisy, late sensors
+    *[("paper_realistic", law, {}) for law in LAWS],
+    ("paper_realistic", "indi", {"indi.u_source": "model", "indi.filter_tau_s": 0.004}),
+    ("paper_realistic", "indi_observer", {"sensor.bias": [1e-3, -2e-4, 5e-4], "model.actuator": "custom",
+                                          "model.elevator_bandwidth_rad_s": 40.0, "model.elevator_delay_steps": 3,
+                                          "indi.u_source": "model"}),
+    # from its own last command INDI has about a period of delay margin (docs/analysis.md): no
+    # transport delay here, the sensors noisy and biased but not late
+    ("paper_harsh", "indi", {"indi.u_source": "command", "sensor.noise_std": [3.5e-3, 1.15e-3, 3.5e-4],
+                             "sensor.qdot_noise_std": 1.63, "sensor.bias": [0.0, 1e-4, -1e-4]}),
+]
+
+
+#: paper_realistic with limits that bite (its 25 deg and 60 deg/s never do), every law: the rate
+#: bound, and for the observer's laws, whose commands carry the sensor noise at 200 rad/s, the
+#: deflection stop too (law, sets, whether the stop is reached)
+LIMITED_CASES = [
+    *[(law, {"elevator_limit_deg": 0.1, "elevator_rate_limit_deg_s": 1.0}, False)
+      for law in ("nominal", "adaptive", "indi")],
+    ("paper_literal", {"elevator_limit_deg": 0.1, "elevator_rate_limit_deg_s": 0.25}, False),
+    *[(law, {"elevator_limit_deg": 0.25, "elevator_rate_limit_deg_s": 6.0}, True) for law in ("hybrid", "indi_observer")],
 ]
 
 
 @pytest.mark.parametrize("scenario,law,sets", SCHEME_CASES)
 def test_simulator_follows_section5_scheme(scenario, law, sets):
-    p = run_parameters(scenario, law=law, sets=dict({"duration_s": 3.0}, **sets))
+    """The whole flight against spec_reference.reference_run (the scheme, the laws, the
+    actuator and the sensors written a second time from docs/design.md)."""
+    follows_the_reference(run_parameters(scenario, law=law, sets=dict({"duration_s": 3.0}, **sets)))
+
+
+@pytest.mark.parametrize("law,sets,stopped", LIMITED_CASES)
+def test_simulator_follows_section5_scheme_in_the_limits(law, sets, stopped):
+    """The same with the limits biting, so that the rate clamp and the stop rule are compared and
+    not only configured: the rate bound more than 10 times, the deflection stop where stated."""
+    p = run_parameters("paper_realistic", law=law, sets=dict({"duration_s": 3.0}, **sets))
+    flown = follows_the_reference(p)
+    steps = np.abs(np.diff(np.concatenate([[0.0], flown])))
+    assert np.sum(np.isclose(steps, np.radians(p["elevator_rate_limit_deg_s"]) * 1e-3, rtol=1e-9)) > 10
+    assert (np.sum(np.abs(flown) == np.radians(p["elevator_limit_deg"])) > 10) == stopped
+
+
+def follows_the_reference(p):
+    """Assert ``simulate(p)`` is ``spec_reference.reference_run(p)``; returns the elevator flown."""
+    law = p["law"]
     run = simulate(p)
     n = step_count(p)
     assert run.x.shape == (n + 1, 3)
     ref = reference_run(p, n)
-    tol = 1e-9  # docs/design.md section 3: both paths agree to 1e-9 rad
+    # 1e-9 rad: the two paths differ in the order of their operations only (they agree to 1e-13
+    # or better on these cases), which an unstable airframe amplifies over a 3 s flight
+    tol = 1e-9
     np.testing.assert_allclose(run.x, ref["x"], rtol=0, atol=tol)
+    np.testing.assert_allclose(run.x_meas, ref["x_meas"], rtol=0, atol=tol)
     np.testing.assert_allclose(run.u, ref["u"], rtol=0, atol=tol)
-    np.testing.assert_allclose(run.dhat, ref["dhat"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(run.u_applied[:-1], ref["u_applied"], rtol=0, atol=tol)
+    np.testing.assert_allclose(run.dhat, ref["dhat"], rtol=0, atol=1e-8)  # dhat = (phi/eps) s: 200 times s
     if LAWS[law].adaptive:
         np.testing.assert_allclose(run.theta2, ref["theta2"], rtol=0, atol=1e-9)
         np.testing.assert_allclose(run.theta1, ref["theta1"], rtol=0, atol=1e-9)
@@ -171,6 +217,7 @@ def test_simulator_follows_section5_scheme(scenario, law, sets):
     # the run moved (the comparison is not between two zero arrays)
     assert np.max(np.abs(run.x[:, 2])) > 1e-3 or law == "paper_literal"
     assert np.max(np.abs(run.u)) > 1e-5
+    return ref["u_applied"]
 
 
 def test_time_axis_and_disturbance_record():
@@ -178,8 +225,9 @@ def test_time_axis_and_disturbance_record():
     run = simulate(p)
     np.testing.assert_allclose(run.t, np.arange(1001) * 1e-3, rtol=0, atol=1e-15)
     ts = run.t
-    want = np.c_[0.05 * np.sin(0.1 * ts), 0.1 * np.sin(ts), 0.1 * np.sin(10 * ts)]
+    want = np.c_[0.05 * np.sin(0.1 * ts), 0.1 * np.sin(ts), 0.1 * np.sin(10 * ts)]  # the paper profile, section 1.5
     np.testing.assert_allclose(run.d, want, rtol=1e-12, atol=1e-16)
+    # the inertia draw of docs/design.md section 1.4 with paper_harsh's delta_iy = 0.2
     assert run.iy_ratio == pytest.approx(1 + 0.2 * (2 * np.random.default_rng(0).random() - 1), rel=1e-15)
 
 
