@@ -26,7 +26,8 @@ CONSOLE_SCRIPTS = [
 setup(
     name=PACKAGE,
     version="0.2.0",
-    packages=find_packages(include=["hfv_kernels", "hfv_plant", "hfv_plant.*", "hfv_ros", "hfv_control", "hfv_control.*"]),
+    packages=find_packages(include=["hfv_kernels", "hfv_plant", "hfv_plant.*", "hfv_ros",
+                                    "hfv_control", "hfv_control.*"]),
     package_data={"hfv_ros": ["fastdds.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),

@@ -153,7 +153,8 @@ def main(argv=None) -> int:
     print(f"trajectories agree: max |x_core - x_python_control| = {diff:.2e} rad "
           f"({'<=' if ok else '>'} {TOL:g}: {'ok' if ok else 'FAILED'})")
     print(f"{'':<46} {'s/flight':>9} {'us/step':>8} {'ratio':>7}")
-    print(f"{'python-control nlsys + input_output_response':<46} {t_pc:>9.3f} {t_pc / (n + 1) * 1e6:>8.1f} {1.0:>6.2f}x")
+    print(f"{'python-control nlsys + input_output_response':<46} {t_pc:>9.3f} {t_pc / (n + 1) * 1e6:>8.1f} "
+          f"{1.0:>6.2f}x")
     print(f"{'our core, one flight (simulate)':<46} {t_core:>9.3f} {t_core / (n + 1) * 1e6:>8.1f} "
           f"{t_pc / t_core:>6.2f}x")
     print(f"{f'our core, per flight in a batch of {BATCH}':<46} {t_batch:>9.3f} {t_batch / (n + 1) * 1e6:>8.1f} "

@@ -157,21 +157,26 @@ def main(argv=None) -> int:
     # the same campaign with one-step flights: what is not the compiled flight (drawing each run's
     # parameters, validating them, building its plant and configurations) runs in Python on one core
     setup = min(campaign(1000, 0.001, cores) for _ in range(3))
-    print(f"{'1000 runs of one step (the set-up)':<40} {setup:8.2f} s  ({100 * setup / tn:.0f} % of the 1000-run campaign)")
+    print(f"{'1000 runs of one step (the set-up)':<40} {setup:8.2f} s"
+          f"  ({100 * setup / tn:.0f} % of the 1000-run campaign)")
     # Where a run-step's time goes: the libm calls (the disturbance's three sines, the observer's
     # three tanh) are what the arithmetic cannot do without; the same campaign without them.
     no_sin = campaign(1000, dur, cores, sets=("disturbance_scale=0",))
     no_libm = campaign(1000, dur, cores, sets=("disturbance_scale=0", "observer.switching=sign"))
-    print(f"{'1000 runs without the sines':<40} {no_sin:8.2f} s  (the 3 sines: {(tn - no_sin) / steps * cores * 1e9:.0f} ns"
+    print(f"{'1000 runs without the sines':<40} {no_sin:8.2f} s"
+          f"  (the 3 sines: {(tn - no_sin) / steps * cores * 1e9:.0f} ns"
           f" of a run-step's {tn / steps * cores * 1e9:.0f} ns per core)")
-    print(f"{'... and with sign for tanh':<40} {no_libm:8.2f} s  (the 3 tanh: {(no_sin - no_libm) / steps * cores * 1e9:.0f} ns;"
+    print(f"{'... and with sign for tanh':<40} {no_libm:8.2f} s"
+          f"  (the 3 tanh: {(no_sin - no_libm) / steps * cores * 1e9:.0f} ns;"
           f" the rest of the step: {no_libm / steps * cores * 1e9:.0f} ns)")
 
     floor = libm_floor(1000, 20001 if not args.quick else 2001, cores)
-    print(f"{'the libm calls alone (3 sin, 3 tanh)':<40} {floor:8.2f} s  ({floor / steps * cores * 1e9:.0f} ns a run-step per core:"
+    print(f"{'the libm calls alone (3 sin, 3 tanh)':<40} {floor:8.2f} s"
+          f"  ({floor / steps * cores * 1e9:.0f} ns a run-step per core:"
           f" the least 1000 runs can take while a campaign's run equals simulate() bit for bit)")
     with_nrt, without = refcount_twin(100, 20000 if not args.quick else 2000)
-    print(f"{'100 runs in one thread, fly_serial (JIT)':<40} {without:8.2f} s  against {with_nrt:.2f} s for the same source "
+    print(f"{'100 runs in one thread, fly_serial (JIT)':<40} {without:8.2f} s"
+          f"  against {with_nrt:.2f} s for the same source "
           f"compiled with numba's reference counting (_nrt=True): {with_nrt / without:.2f}x")
 
     import tempfile

@@ -73,7 +73,8 @@ def loop_in_process(duration_s: float, decode_with_rclpy: bool = False) -> dict:
     p = harsh(duration_s)
     seen = {}
     t0 = time.monotonic()
-    run = runner.run_in_process(p, timeout_s=900, inspect=lambda nodes: seen.update(deliveries=deliveries_per_step(nodes)))
+    run = runner.run_in_process(p, timeout_s=900,
+                                inspect=lambda nodes: seen.update(deliveries=deliveries_per_step(nodes)))
     wall = time.monotonic() - t0
     steps = len(run.t) - 1
     return {"steps": steps, "wall_s": wall, "loop_s": run.loop_wall_s, "steps_per_s": steps / run.loop_wall_s,
@@ -429,7 +430,8 @@ def main(argv=None) -> int:
         mloop, mring = (statistics.median(mrounds[k]) for k in ("loop", "ring"))
         print(f"\nacross processes ({mp['processes']}: four node executables + the collector's),"
               f" medians of {args.mp_rounds} rounds:")
-        print(f"  lockstep loop  {mloop:8.0f} steps/s  (rounds: {_fmt(mrounds['loop'])}; {args.mp_flight_s:g} s flights,"
+        print(f"  lockstep loop  {mloop:8.0f} steps/s  (rounds: {_fmt(mrounds['loop'])};"
+              f" {args.mp_flight_s:g} s flights,"
               f" {statistics.median(walls):.1f} s wall with start-up)")
         print(f"  bare ring      {mring:8.0f} laps/s   (rounds: {_fmt(mrounds['ring'])}; {hops} hops a lap, every"
               f" hop crossing a process)")

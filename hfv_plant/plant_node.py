@@ -396,9 +396,9 @@ class PlantNode(ParamNode):
         for topic, _ in ONE_PUBLISHER:
             nodes = self.publishing_nodes(topic)
             if len(nodes) > 1:
-                return (f"{len(nodes)} nodes publish {self.resolve_topic_name(topic.name)}: {', '.join(nodes)}; a flight"
-                        f" takes each input from one node: stop the others, or give them their own namespace or"
-                        f" ROS_DOMAIN_ID")
+                return (f"{len(nodes)} nodes publish {self.resolve_topic_name(topic.name)}: {', '.join(nodes)};"
+                        f" a flight takes each input from one node: stop the others, or give them their own namespace"
+                        f" or ROS_DOMAIN_ID")
         return None
 
     def settled_clash(self) -> str | None:

@@ -7,18 +7,19 @@ from hfv_plant.schema import ParamSpec
 from hfv_plant.sensors import SENSOR_SPECS
 
 UNCERTAINTY_SPECS = (
-    ParamSpec("delta_iy", "double", 0.2, "", "inertia uncertainty: Iy = Iy0 (1 + delta_iy (2r - 1)), r ~ U(0,1) from seed",
-              0.0, 0.9),
+    ParamSpec("delta_iy", "double", 0.2, "", "inertia uncertainty: Iy = Iy0 (1 + delta_iy (2r - 1)), r ~ U(0,1)"
+              " from seed", 0.0, 0.9),
     ParamSpec("iy_ratio", "double", 0.0, "", "the truth's inertia Iy/Iy0, fixed: 0.1 to 10 (0: drawn from seed with"
               " delta_iy, whose largest 0.9 gives 0.1 to 1.9)", 0.0, 10.0),
     ParamSpec("delta_mu_deg", "double", 2.0, "deg", "modelling error: true track inclination mu* = mu_ide + delta_mu",
               -5.0, 5.0),
-    ParamSpec("seed", "integer", 0, "", "seed of the run's random draws: the inertia, and the key of the sensor noise", 0, 2 ** 63 - 1),
+    ParamSpec("seed", "integer", 0, "", "seed of the run's random draws: the inertia, and the key of the sensor noise",
+              0, 2 ** 63 - 1),
 )
 
 RUN_SPECS = (
-    ParamSpec("control_rate_hz", "double", 1000.0, "Hz", "control (and lockstep) rate; the period is rounded to whole ns",
-              1.0, 1.0e5, read_only=True),
+    ParamSpec("control_rate_hz", "double", 1000.0, "Hz",
+              "control (and lockstep) rate; the period is rounded to whole ns", 1.0, 1.0e5, read_only=True),
     ParamSpec("physics_substeps", "integer", 2, "", "RK4 substeps per control period", 1, 1000, read_only=True),
     ParamSpec("duration_s", "double", 20.0, "s", "simulated flight time", 0.0, 1.0e6, low_open=True),
     ParamSpec("x0", "double_array", (0.0, 0.0, 0.0), "rad, rad/s, rad", "initial state [alpha, q, theta]",
@@ -33,7 +34,8 @@ LOOP_SPECS = (
     ParamSpec("mode", "string", "lockstep", "",
               "lockstep: the plant waits for every input of a step; realtime: wall-clock steps, inputs held",
               choices=("lockstep", "realtime"), read_only=True),
-    ParamSpec("step_timeout_s", "double", 5.0, "s", "wall time an input may be late (lockstep) or silent (realtime) before it is reported",
+    ParamSpec("step_timeout_s", "double", 5.0, "s",
+              "wall time an input may be late (lockstep) or silent (realtime) before it is reported",
               0.0, 3600.0, low_open=True),
 )
 
@@ -62,8 +64,8 @@ REALTIME_SPECS = (
               " of control_rate_hz x realtime.speed is not a realtime flight", 0.0, 100.0),
     ParamSpec("realtime.max_late_pct", "double", 0.1, "%", "realtime: nor one with more than this share of its steps"
               " flown with a late input (a command or disturbance older than the state it answers)", 0.0, 100.0),
-    ParamSpec("realtime.max_overrun_ms", "double", 5.0, "ms", "realtime: nor one with a tick later than this (wall time)",
-              0.0, 1.0e6),
+    ParamSpec("realtime.max_overrun_ms", "double", 5.0, "ms",
+              "realtime: nor one with a tick later than this (wall time)", 0.0, 1.0e6),
     ParamSpec("realtime.priority", "integer", 10, "", "realtime: SCHED_FIFO priority of the plant's stepping thread"
               " where the process may use it (0: ordinary scheduling)", 0, 99, read_only=True),
     ParamSpec("realtime.cpu", "integer", -1, "", "realtime: the CPU the stepping thread is pinned to (-1: the last one"

@@ -100,8 +100,8 @@ class ParamNode(Node):
                 value = self.declare_parameter(spec.name, to_ros_value(spec, spec.default), descriptor(spec)).value
                 self.p[spec.name] = spec.validate(value)
             except (InvalidParameterTypeException, InvalidParameterValueException, ParameterError) as e:
-                raise ParameterError(f"node {self.get_name()}: {e}"
-                                     + ("" if isinstance(e, ParameterError) else f"; allowed {spec.allowed()}")) from None
+                allowed = "" if isinstance(e, ParameterError) else f"; allowed {spec.allowed()}"
+                raise ParameterError(f"node {self.get_name()}: {e}" + allowed) from None
         try:
             self.check_params(self.p)
         except REFUSALS as e:
@@ -162,7 +162,8 @@ class ParamNode(Node):
             reason = str(e)
             names = [prm.name for prm in params]
             if not any(n in reason for n in names):
-                reason = f"rejected {', '.join(names)} = " + ", ".join(repr(prm.value) for prm in params) + f": {reason}"
+                values = ", ".join(repr(prm.value) for prm in params)
+                reason = f"rejected {', '.join(names)} = {values}: {reason}"
             return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 

@@ -13,9 +13,10 @@ from hfv_control.core.observer import FORMS, SWITCHINGS
 
 REFERENCE_SPECS = (
     ParamSpec("theta_c_deg", "double", 3.27, "deg", "pitch-angle command theta_c", -30.0, 30.0),
-    ParamSpec("alpha_c_deg", "double", 0.0, "deg", "angle-of-attack command alpha_c (no law flies it; the alpha and mu channels are scored against it)",
-              -30.0, 30.0),
-    ParamSpec("q_c_deg_s", "double", 0.0, "deg/s", "pitch-rate command q_c (paper_literal only; scored)", -100.0, 100.0),
+    ParamSpec("alpha_c_deg", "double", 0.0, "deg", "angle-of-attack command alpha_c (no law flies it; the alpha and mu"
+              " channels are scored against it)", -30.0, 30.0),
+    ParamSpec("q_c_deg_s", "double", 0.0, "deg/s", "pitch-rate command q_c (paper_literal only; scored)",
+              -100.0, 100.0),
 )
 
 LAW_SPECS = (

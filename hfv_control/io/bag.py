@@ -665,7 +665,8 @@ def score_bag(path: str | Path, *, metrics_params: Mapping[str, Any] | None = No
             "law": flown_laws(f.retunes, info.get("law")) or info.get("law"), "seed": info.get("seed"),
             "duration_s": p.get("duration_s"), "rate_hz": p.get("control_rate_hz"),
             "changed_from_scenario": changed_from_scenario(p), "ess_window_s": mp["metrics.ess_window_s"], **whole,
-            "scored_on": T.STATE_TRUE.name if f.counts[T.STATE_TRUE.name] else T.STATE.name, "command_rad": [float(v) for v in r], "retunes": f.retunes,
+            "scored_on": T.STATE_TRUE.name if f.counts[T.STATE_TRUE.name] else T.STATE.name,
+            "command_rad": [float(v) for v in r], "retunes": f.retunes,
             "missing_nodes": info.get("missing_nodes", []), "disagreements": info.get("disagreements", {}),
             **({"realtime": f.done["realtime"]} if f.done and "realtime" in f.done else {}),
             **({"salvaged": f.salvaged} if f.salvaged else {}), **scored}

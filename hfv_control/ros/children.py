@@ -81,7 +81,8 @@ class Children:
         self.commands.setdefault(name, list(command))
         with open(self.log_dir / f"{name}.log", "ab" if append else "wb") as log:
             self.procs[name] = subprocess.Popen(list(command), env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                                stdin=subprocess.DEVNULL, preexec_fn=functools.partial(die_with_parent, os.getpid()),
+                                                stdin=subprocess.DEVNULL,
+                                                preexec_fn=functools.partial(die_with_parent, os.getpid()),
                                                 start_new_session=True)
 
     def dead(self) -> list[str]:

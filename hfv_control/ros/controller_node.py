@@ -226,7 +226,8 @@ class ControllerNode(ParamNode):
         elif silent and not self.told_silent and time.monotonic() - self.silent_since > SILENT_WARN_S:
             self.told_silent = True
             self.get_logger().warning(
-                f"not ready yet: {', '.join(silent)} publish{'es' if len(silent) == 1 else ''} {self.sub_est.topic_name}"
+                f"not ready yet: {', '.join(silent)} publish{'es' if len(silent) == 1 else ''}"
+                f" {self.sub_est.topic_name}"
                 " but never announced hfv/ready (a node standing in for the observer must announce it)")
         return False
 

@@ -310,7 +310,8 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
                "disturbance_injector": disturbance_node.DisturbanceInjector, "observer": observer_node.ObserverNode}
     unknown = set(replace or ()) - set(classes)
     if unknown:
-        raise ValueError(f"replace: unknown node(s) {', '.join(sorted(unknown))}: expected some of {', '.join(classes)}")
+        raise ValueError(f"replace: unknown node(s) {', '.join(sorted(unknown))}:"
+                         f" expected some of {', '.join(classes)}")
     specs = {name: cls.SPECS for name, cls in classes.items()}
     classes.update(replace or {})
     environment.configure()

@@ -100,9 +100,9 @@ def check_record_fits(runs: int, steps: int) -> None:
     need = 2 * runs * steps * K.REC_SIZE * 8  # the records, and the series scored and written from them
     have = available_memory()
     if have is not None and need > have:
-        raise ParameterError(f"recording {runs} run(s) of {steps} steps needs about {need / 2 ** 30:.1f} GiB, more than the"
-                             f" {have / 2 ** 30:.1f} GiB available: fly a shorter duration_s or a lower control_rate_hz"
-                             f" (a campaign, hfv-montecarlo, records nothing per step)")
+        raise ParameterError(f"recording {runs} run(s) of {steps} steps needs about {need / 2 ** 30:.1f} GiB,"
+                             f" more than the {have / 2 ** 30:.1f} GiB available: fly a shorter duration_s or a lower"
+                             " control_rate_hz (a campaign, hfv-montecarlo, records nothing per step)")
 
 
 def series(recs: np.ndarray) -> dict[str, np.ndarray]:

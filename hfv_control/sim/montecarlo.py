@@ -507,7 +507,8 @@ def _run_dask(c: Campaign, workers: int, scheduler: str | None, progress: tqdm, 
             client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as e:
             raise ParameterError(f"--scheduler {scheduler}: cannot connect within {CONNECT_TIMEOUT_S:g} s"
-                                 f" ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'no answer'})") from None
+                                 f" ({type(e).__name__}:"
+                                 f" {str(e).splitlines()[0] if str(e) else 'no answer'})") from None
     else:
         cluster = local_cluster(workers)
         client = Client(cluster)

@@ -72,7 +72,8 @@ def print_report(res: Mapping, out=None, *, markdown: bool = False) -> None:
     print(file=out)
     m = res["margins"]
     print(f"theta's ts, ess, ov; ts statistics are over the settled runs, ess, ov and the activity over those"
-          f" that did not diverge (an error past {DIVERGED_RAD:g} rad, or not finite); 'in spec' = ts <= {m['ts_s']:g} s,"
+          f" that did not diverge (an error past {DIVERGED_RAD:g} rad, or not finite);"
+          f" 'in spec' = ts <= {m['ts_s']:g} s,"
           f" ess <= {m['ess']:g} rad and ov <= {m['ov_pct']:g} % (docs/design.md, metrics). u, u': RMS of the"
           f" elevator flown and of its rate over the flight.", file=out)
     if res.get("ranges"):

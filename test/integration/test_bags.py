@@ -65,7 +65,8 @@ def test_mcap_read_independently_gives_the_same_messages_and_stamps(recorded):
     assert len(files) == 1
     states = {}
     with open(files[0], "rb") as f:
-        for _schema, channel, message, ros in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _schema, channel, message, ros in reader.iter_decoded_messages():
             if channel.topic == "/hfv/state":
                 stamp = ros.header.stamp.sec * 10 ** 9 + ros.header.stamp.nanosec
                 assert message.log_time == stamp  # log time is the simulation stamp

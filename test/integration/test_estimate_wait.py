@@ -46,4 +46,5 @@ def test_waits_of_different_steps_do_not_add_up(monkeypatch):
 
 def test_one_step_waiting_past_the_timeout_falls_back(monkeypatch):
     node = run_checks(monkeypatch, steps_between_checks=0, checks=22, dt=0.05)  # the same step for 1.1 s
-    assert len(node.fell_back) == 1 and "no hfv/disturbance_estimate stamped 0.000000 s after 1.0 s" in node.fell_back[0]
+    assert len(node.fell_back) == 1
+    assert "no hfv/disturbance_estimate stamped 0.000000 s after 1.0 s" in node.fell_back[0]

@@ -457,7 +457,8 @@ def test_bad_input_exits_2(tmp_path):
     for name in ("plant", "disturbance_injector"):
         for args in (["-p", "disturbnce.profile:=none"], ["--params-file", str(typo)]):
             r = subprocess.run([find_executable(name), "--ros-args", *args], capture_output=True, text=True, timeout=60)
-            assert r.returncode == 2 and "unknown parameter" in r.stderr and "Traceback" not in r.stderr, (name, r.stderr)
+            assert r.returncode == 2 and "unknown parameter" in r.stderr and "Traceback" not in r.stderr, \
+                (name, r.stderr)
     existing = tmp_path / "bag"
     existing.mkdir()
     r = subprocess.run([str(BIN / "hfv-sim"), "--ros", "--bag", str(existing)], capture_output=True, text=True,

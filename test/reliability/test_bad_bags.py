@@ -42,7 +42,8 @@ def damaged(tmp_path: Path) -> dict[str, Path]:
         (wrong / (f.stem + ".db3" if f.suffix == ".mcap" else f.name)).write_bytes(data)
     out["wrong-format"] = wrong
     plain = tmp_path / "a-file.mcap"
-    plain.write_bytes((REFERENCE_BAG / next(p.name for p in REFERENCE_BAG.iterdir() if p.suffix == ".mcap")).read_bytes())
+    mcap = next(p.name for p in REFERENCE_BAG.iterdir() if p.suffix == ".mcap")
+    plain.write_bytes((REFERENCE_BAG / mcap).read_bytes())
     out["a file, not a directory"] = plain
     out["missing"] = tmp_path / "missing"
     # the metadata of another recording (a reviewer paired a nominal run's with a hybrid storage):

@@ -244,9 +244,9 @@ def test_unstable_closed_loop_gives_a_note():
 
 
 def test_delays_and_servo():
-    """A delay of n periods turns the sampled loop by exactly e^{-j w n h}: the crossover stays, the delay margin drops by n h;
-    the sensor delay does the same to the nominal law (one loop, all of x delayed); the Pade
-    version agrees closely; a very fast servo is the ideal actuator."""
+    """A delay of n periods turns the sampled loop by exactly e^{-j w n h}: the crossover stays, the
+    delay margin drops by n h; the sensor delay does the same to the nominal law (one loop, all of x
+    delayed); the Pade version agrees closely; a very fast servo is the ideal actuator."""
     p = run_parameters("paper_ideal", law="nominal")
     h = period_ns(p["control_rate_hz"]) * 1e-9
     n = 5

@@ -14,7 +14,8 @@ import pytest
 
 from hfv_kernels import K, aot, step
 
-pytestmark = pytest.mark.skipif(aot.jit_asked_for(), reason="HFV_KERNELS=jit or NUMBA_DISABLE_JIT=1: no AOT build in use")
+pytestmark = pytest.mark.skipif(aot.jit_asked_for(),
+                                reason="HFV_KERNELS=jit or NUMBA_DISABLE_JIT=1: no AOT build in use")
 
 
 def _bits(a):

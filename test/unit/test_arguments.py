@@ -65,7 +65,8 @@ def test_precedence_is_by_the_first_appearance_of_each_node_pattern(tmp_path):
 
 def test_renames_first_rule_wins():
     assert A.parse(["--ros-args", "-r", "__node:=c2", "-r", "__node:=c3"]).name("controller") == "/c2"
-    assert A.parse(["--ros-args", "-r", "observer:__node:=o2", "-r", "__ns:=veh1"]).name("controller") == "/veh1/controller"
+    renamed = A.parse(["--ros-args", "-r", "observer:__node:=o2", "-r", "__ns:=veh1"])
+    assert renamed.name("controller") == "/veh1/controller"
     assert A.parse(["--ros-args", "-r", "controller:__name:=c4"]).name("controller") == "/c4"
     # the arguments of other flags are skipped, not read as rules
     assert A.parse(["--ros-args", "--log-level", "debug", "-e", "/e", "-p", "a:=1"]).overrides("/n") == {"a": 1}
@@ -74,7 +75,8 @@ def test_renames_first_rule_wins():
 def test_a_bad_parameter_file_is_one_line_naming_where(tmp_path):
     f = tmp_path / "bad.yaml"
     f.write_text("/**:\n  ros__parameters:\n    law: [hybrid\n")  # 3 lines, the error at the end of the file
-    with pytest.raises(A.ArgumentError, match=r"params file .*bad.yaml: not valid YAML at the end, after line 3 [(]expected"):
+    with pytest.raises(A.ArgumentError,
+                       match=r"params file .*bad.yaml: not valid YAML at the end, after line 3 [(]expected"):
         A.parse(["--ros-args", "--params-file", str(f)])
     f.write_text("/**:\n  law: hybrid\n")
     with pytest.raises(A.ArgumentError, match="section '/\\*\\*/law' has no 'ros__parameters'"):

@@ -170,7 +170,8 @@ LIMITED_CASES = [
     *[(law, {"elevator_limit_deg": 0.1, "elevator_rate_limit_deg_s": 1.0}, False)
       for law in ("nominal", "adaptive", "indi")],
     ("paper_literal", {"elevator_limit_deg": 0.1, "elevator_rate_limit_deg_s": 0.25}, False),
-    *[(law, {"elevator_limit_deg": 0.25, "elevator_rate_limit_deg_s": 6.0}, True) for law in ("hybrid", "indi_observer")],
+    *[(law, {"elevator_limit_deg": 0.25, "elevator_rate_limit_deg_s": 6.0}, True)
+      for law in ("hybrid", "indi_observer")],
 ]
 
 

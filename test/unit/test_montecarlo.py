@@ -505,7 +505,8 @@ def test_batch_disturbance_is_the_profile(profile):
                 amp, omega, bias = ((np.array(PAPER_AMPLITUDE), np.array(PAPER_OMEGA), 0.0) if profile == "paper" else
                                     (np.array([0.02, -0.1, 0.05]), np.array([0.5, 3.0, 7.0]),
                                      np.array([0.01, 0.0, -0.02])))
-                want = p["disturbance_scale"] * (bias + amp * np.sin(omega * t[k] + np.array(p["disturbance.phase_rad"])))
+                phase = np.array(p["disturbance.phase_rad"])
+                want = p["disturbance_scale"] * (bias + amp * np.sin(omega * t[k] + phase))
             np.testing.assert_allclose(d[i], want, rtol=0, atol=1e-15)
 
 
