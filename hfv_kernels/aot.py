@@ -216,10 +216,11 @@ class Compiled:
 
     def __init__(self, path: Path):
         name = path.name.split(".")[0]
-        spec = importlib.util.spec_from_file_location(
-            name, path, loader=importlib.machinery.ExtensionFileLoader(name, str(path)))
+        loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+        spec = importlib.util.spec_from_file_location(name, path, loader=loader)
+        assert spec is not None  # None only when no loader is given or found for the file
         module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
+        loader.exec_module(module)
         meta = json.loads((path.parent / f"{name}.json").read_text())
         self.path = path
         self.constants: dict = meta["constants"]

@@ -84,7 +84,7 @@ def summary(channels: Mapping[str, ChannelMetrics], scored: Iterable[str]) -> di
     """
     scored = [c for c in scored if channels[c].settled is not None]
     ms = [channels[c] for c in scored]
-    settled = [m.ts_s for m in ms if m.settled]
+    settled = [m.ts_s for m in ms if m.settled and m.ts_s is not None]  # a settled channel has its ts
     all_settled = bool(ms) and len(settled) == len(ms)
     ess = [m.ess for m in ms if m.ess is not None]
     ov = [m.ov_pct for m in ms if m.ov_pct is not None]

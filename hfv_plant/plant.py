@@ -32,9 +32,10 @@ def build_plant(p: Mapping[str, Any], like: Plant | None = None) -> Plant:
     if 0.0 < ratio < IY_RATIO_MIN:  # below any inertia delta_iy can draw (and 1/Iy without bound)
         raise ParameterError(f"iy_ratio {ratio!r}: allowed 0 (drawn from seed) or {IY_RATIO_MIN:g} to 10")
     iy = vehicle.iy0 * ratio if ratio > 0 else inertia_draw(vehicle.iy0, p["delta_iy"], p["seed"])
-    same = like is not None and like.vehicle == vehicle and like.aero == aero
-    return Plant.build(vehicle, aero, iy=iy, delta_mu=math.radians(p["delta_mu_deg"]),
-                       nominal=(like.a0, like.b0) if same else None)
+    nominal = None
+    if like is not None and like.vehicle == vehicle and like.aero == aero:
+        nominal = (like.a0, like.b0)
+    return Plant.build(vehicle, aero, iy=iy, delta_mu=math.radians(p["delta_mu_deg"]), nominal=nominal)
 
 
 def step_count(p: Mapping[str, Any]) -> int:

@@ -74,7 +74,8 @@ def _short(topic: str) -> str:
 class _HeldInputs:
     """What both input policies share: the inputs held at their last value (``held``)."""
 
-    held: set
+    plant: PlantNode
+    held: set[str]
 
     def rejoined(self, topic: str) -> None:
         if topic in self.held:
@@ -285,6 +286,12 @@ class PlantNode(ParamNode):
 
     NODE_NAME = "plant"
     SPECS = SPECS
+    # set by start(), for each flight (rebuild() looks for theta: none before the first)
+    theta: np.ndarray
+    u_last: np.ndarray
+    u_src_ns: int
+    d_last: np.ndarray
+    d_src_ns: int
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, SPECS, **kwargs)
@@ -505,6 +512,7 @@ class PlantNode(ParamNode):
         for, at most 2 s and 10 s)."""
         if self.pace_timer is None or any(pub.held for pub in (self.pub_state, self.pub_out, self.pub_true)):
             return
+        assert self.pacer is not None  # start() sets pace_timer only beside a pacer
         self.pace_timer.cancel()
         self.pace_timer = None
         self.sent_ns[0] = time.monotonic_ns()  # the loop's time 0
@@ -563,6 +571,7 @@ class PlantNode(ParamNode):
         """Lockstep: take step k if its inputs are in."""
         if self.halted:
             return
+        assert isinstance(self.inputs, LockstepInputs)  # only lockstep's inputs and watchdog advance
         taken = self.inputs.take()
         if taken is None:
             return
@@ -630,6 +639,7 @@ class PlantNode(ParamNode):
             if not self.running:
                 return False
             if self.k < self.n_steps:
+                assert isinstance(self.inputs, RealtimeInputs)  # the pacer runs in realtime mode only
                 self.inputs.step(self.k)
                 self.integrate(self.u_last, self.d_last)
                 return self.running
@@ -647,12 +657,14 @@ class PlantNode(ParamNode):
         if self.halted:  # a conflict is being named (halt_for_conflict)
             return
         self.inputs.watchdog()
-        rate = self.pacer.achieved_rate_hz() if self.pacer is not None else None
+        pacer = self.pacer
+        rate = pacer.achieved_rate_hz() if pacer is not None else None
         if rate is not None:
+            assert pacer is not None and isinstance(self.inputs, RealtimeInputs)  # a rate: a realtime flight
             self.diag.set("achieved_rate_hz", f"{rate:.1f}")
             self.diag.set("target_rate_hz", f"{self.target_rate_hz():.1f}")
             self.diag.set("late_steps", self.inputs.late_steps)
-            self.diag.set("overruns", self.pacer.overruns)
+            self.diag.set("overruns", pacer.overruns)
 
     # -- the end -----------------------------------------------------------------------------
     def stopped(self) -> None:

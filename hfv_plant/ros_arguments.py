@@ -71,9 +71,9 @@ def scalar(text: str, *, quoted: bool = False, tag: str | None = None) -> Any:
         return _SPECIAL[text]
     if _STRTOD.fullmatch(text):
         t = text.strip()
-        value = float.fromhex(t) if "x" in t.lower() else float(t.split("(")[0])
-        if not math.isinf(value) or "inf" in t.lower():  # strtod's ERANGE: a string
-            return value
+        real = float.fromhex(t) if "x" in t.lower() else float(t.split("(")[0])
+        if not math.isinf(real) or "inf" in t.lower():  # strtod's ERANGE: a string
+            return real
     return text
 
 

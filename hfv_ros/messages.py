@@ -2,7 +2,7 @@
 and the loop's publishers (serialized bytes from the contract's writers)."""
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Any, Callable, Iterable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
@@ -24,8 +24,8 @@ def msg_type(topic: Topic) -> type:
 
 def qos(q: Qos | Topic) -> QoSProfile:
     q = q.qos if isinstance(q, Topic) else q
-    history = dict(history=HistoryPolicy.KEEP_ALL) if q.depth is None else dict(history=HistoryPolicy.KEEP_LAST,
-                                                                                 depth=q.depth)
+    history: dict[str, Any] = (dict(history=HistoryPolicy.KEEP_ALL) if q.depth is None
+                               else dict(history=HistoryPolicy.KEEP_LAST, depth=q.depth))
     return QoSProfile(**history, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if q.latched else DurabilityPolicy.VOLATILE)
 
@@ -44,7 +44,7 @@ def set_stamp(stamp, ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
 
 
-def fill_vector3(msg: Vector3Stamped, ns: int, v: Sequence[float]) -> Vector3Stamped:
+def fill_vector3(msg: Vector3Stamped, ns: int, v: Iterable[float]) -> Vector3Stamped:
     set_stamp(msg.header.stamp, ns)
     msg.vector.x, msg.vector.y, msg.vector.z = (float(a) for a in v)
     return msg
@@ -131,6 +131,7 @@ class LoopPublisher:
 
     def _release(self) -> None:
         import time
+        assert self.deadline is not None  # set with the timer, before the first call
         missing = self.unmatched_expected()
         late = time.monotonic() - self.deadline
         if missing == set():

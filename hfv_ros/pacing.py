@@ -38,6 +38,7 @@ PR_SET_TIMERSLACK = 29
 #: While a loop runs: how long a thread holding the GIL keeps it from the loop's thread at most.
 SWITCH_INTERVAL_S = 1e-4
 
+_PRCTL: Callable[..., int] | None
 try:
     _PRCTL = ctypes.CDLL("libc.so.6", use_errno=True).prctl
 except OSError:  # not Linux

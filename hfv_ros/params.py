@@ -74,6 +74,10 @@ class ParamNode(Node):
     :meth:`on_params_changed` (apply an accepted change; it takes effect at the next step).
     """
 
+    #: what each node class sets: its default name and the parameters it declares
+    NODE_NAME: str
+    SPECS: tuple[ParamSpec, ...]
+
     def __init__(self, name: str, specs: Iterable[ParamSpec], *, parameter_overrides: Sequence[Parameter] = (),
                  known: Schema | None = None, **kwargs):
         """``parameter_overrides``: the values given at start (rclpy's own argument; a node

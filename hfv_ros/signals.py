@@ -17,7 +17,6 @@ import faulthandler
 import signal
 import sys
 import threading
-from typing import Sequence
 
 _STOP = threading.Event()
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -120,7 +119,7 @@ def interrupt_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, signal.default_int_handler)
 
 
-def rclpy_init(args: Sequence[str] | None = None, **kwargs) -> None:
+def rclpy_init(args: list[str] | None = None, **kwargs) -> None:
     """``rclpy.init`` without rclpy's signal handlers (see the module docstring)."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions

@@ -12,7 +12,7 @@ import os
 import sys
 import threading
 import time
-from typing import Callable, NamedTuple, Sequence
+from typing import Any, Callable, NamedTuple, Protocol, Sequence
 
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -45,7 +45,7 @@ def spin_until(executor, done: Callable[[], bool], *, context=None, poll_s: floa
         executor.spin_once(timeout_sec=poll_s)
 
 
-def warm_in_background(node: Node, warm: Callable[[], None]) -> threading.Event:
+def warm_in_background(node: Node, warm: Callable[[], object]) -> threading.Event:
     """Run ``warm`` (the node's first use of its compiled kernels: importing numba and loading its
     cache take a second or two) in a thread while the node spins and is discovered; the event
     is set when it is done (a node announces ``ready`` only then)."""
@@ -94,7 +94,9 @@ def warm_logging() -> None:
         path = getattr(module, "__file__", None)
         if isinstance(path, str) and path.endswith(".py"):
             linecache.getlines(path)
-    inspect.getframeinfo(inspect.currentframe())
+    frame = inspect.currentframe()  # None only where Python keeps no frames (not CPython)
+    if frame is not None:
+        inspect.getframeinfo(frame)
 
 
 class Ready(NamedTuple):
@@ -161,9 +163,9 @@ class ReadyBook:
         player, or a plant of your own that does not announce or announces no ``waits``, leaves
         nothing to expect: the graph alone says who reads)."""
         if waits is None:
-            plants = [r for r in self.heard.values() if r.waits is not None]
+            plants = [r.waits for r in self.heard.values() if r.waits is not None]
             if plants:
-                waits = plants[0].waits
+                waits = plants[0]
             elif self.unannounced_state_publishers():
                 return None
             else:
@@ -224,7 +226,15 @@ def start_overrides(args: Sequence[str], name: str, namespace: str = "/") -> lis
     return [Parameter(k, value=v) for k, v in arguments.node_overrides(list(args[1:]), name, namespace).items()]
 
 
-def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
+class NodeClass(Protocol):
+    """What :func:`run_node` makes its node with: a node class, whose ``NODE_NAME`` is its default name."""
+
+    NODE_NAME: str
+
+    def __call__(self, **kwargs: Any) -> Node: ...
+
+
+def run_node(factory: NodeClass, args: Sequence[str] | None = None, *,
              known: Schema | None = None, teardown_s: float = signals.TEARDOWN_S) -> int:
     """``main()`` of a node executable. Exit status: 0, or the node's ``exit_code`` when it
     has one (the plant: 1 for a flight that did not complete); 2 for bad parameters; 1, with
@@ -265,12 +275,16 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
             return 0
         ex = make_executor()
         ex.add_node(node)
-        finished = lambda: bool(getattr(node, "finished", None) and node.finished.done())  # noqa: E731
+
+        def finished() -> bool:
+            future = getattr(node, "finished", None)
+            return bool(future and future.done())
         spin_until(ex, finished)
         if signals.stop_requested() and hasattr(node, "stopped"):
             node.stopped()  # e.g. the plant says so in its end report
-        if signals.stop_requested() and getattr(node, "DRAIN_S", 0.0) > 0.0:
-            drain(ex, finished, node.DRAIN_S)
+        drain_s = getattr(node, "DRAIN_S", 0.0)
+        if signals.stop_requested() and drain_s > 0.0:
+            drain(ex, finished, drain_s)
         return int(getattr(node, "exit_code", 0))
     finally:
         _teardown(node, ex, teardown_s)

@@ -33,7 +33,7 @@ from hfv_plant.plant import period_ns
 from hfv_control.core.adaptive import MRAC, PAPER_P, lyapunov_p
 from hfv_control.core.base import LAWS, ControllerBase, reference_from_params  # noqa: F401 (part of this module's API)
 from hfv_control.core.indi import IndiController
-from hfv_control.core.inversion import Cascade, PaperLiteral
+from hfv_control.core.inversion import AffineInversion, Cascade, PaperLiteral
 from hfv_control.core.observer import SlidingModeObserver
 from hfv_control.core.projection import BoxCheck, FrozenLoop, ProjectionWarning, check_box
 
@@ -45,6 +45,7 @@ class Controller(ControllerBase):
         super().__init__(p)
         if self.spec.inversion == "indi":
             raise ValueError(f"law {p['law']!r} is incremental: build it with make_controller()")
+        self.inversion: AffineInversion
         if self.spec.inversion == "cascade":
             self.inversion = Cascade(a0, b0, w_theta=p["cascade.w_theta"], w_q=p["cascade.w_q"])
         else:
@@ -98,6 +99,8 @@ def frozen_loop(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray, controller
 
 def box_check(p: Mapping[str, Any], a0: np.ndarray, b0: np.ndarray, controller: Controller) -> BoxCheck:
     """:func:`frozen_loop` at every corner of the adaptive ``controller``'s projection box."""
+    if controller.mrac is None:
+        raise ValueError(f"law {p['law']!r} does not adapt: it has no projection box")
     return check_box(frozen_loop(p, a0, b0, controller), controller.mrac.theta1_max, controller.mrac.theta2_bounds)
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -144,11 +144,11 @@ class BoxCheck:
     """Every corner of a projection box and the frozen loop's spectral radius there."""
 
     #: (Theta1, Theta2) of each corner
-    corners: tuple[tuple[tuple[float, float, float], float], ...]
+    corners: tuple[tuple[tuple[float, ...], float], ...]
     radii: tuple[float, ...]
 
     @property
-    def worst(self) -> tuple[tuple[float, float, float], float, float]:
+    def worst(self) -> tuple[tuple[float, ...], float, float]:
         """``(Theta1, Theta2, radius)`` of the corner with the largest spectral radius."""
         i = int(np.argmax(self.radii))
         return (*self.corners[i], self.radii[i])
@@ -163,7 +163,7 @@ class BoxCheck:
         return f"Theta1 = [{', '.join(f'{v:+.4g}' for v in t1)}], Theta2 = {t2:.4g}: |z| = {r:.6g}"
 
 
-def check_box(loop: FrozenLoop, theta1_max: Sequence[float], theta2_bounds: tuple[float, float]) -> BoxCheck:
+def check_box(loop: FrozenLoop, theta1_max: Iterable[float], theta2_bounds: tuple[float, float]) -> BoxCheck:
     """The frozen ``loop`` at the 16 corners of ``|Theta1_i| <= theta1_max[i]``, ``Theta2`` in
     ``theta2_bounds``."""
     corners = tuple((tuple(float(s * m) for s, m in zip(signs, theta1_max)), float(t2))

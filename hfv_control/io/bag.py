@@ -25,14 +25,15 @@ from collections import Counter
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Callable, Iterable, Iterator, Mapping, NamedTuple, Sequence
+from typing import IO, Any, BinaryIO, Callable, Iterable, Iterator, Mapping, NamedTuple, Sequence, cast
 
 import numpy as np
 import yaml
 from mcap import records as mcap_records
 from mcap.opcode import Opcode
 from mcap.stream_reader import StreamReader, breakup_chunk
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import (ConnectionExtRosbag2, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_typestore
@@ -351,7 +352,10 @@ def open_storage(path: str | Path) -> Iterator[Storage]:
                 raise BagError(f"{path}: unreadable bag ({refused})") from None
             storage = _read_mcap_storage(path, files[0], meta, refused)
         else:
-            topics = {c.id: Recorded(c.topic, c.msgtype, tuple(c.ext.offered_qos_profiles), c.msgcount)
+            # rosbags opened it: metadata.yaml names a storage it knows, and its connections are rosbag2's
+            assert isinstance(kind, str)
+            topics = {c.id: Recorded(c.topic, c.msgtype, tuple(cast(ConnectionExtRosbag2, c.ext).offered_qos_profiles),
+                                     c.msgcount)
                       for c in reader.connections}
 
             def read() -> Iterator[tuple[Recorded, int, bytes]]:
@@ -424,7 +428,9 @@ def _read_mcap(file: Path) -> tuple[dict, dict, list, str | None]:
         try:
             # no size limit: _WholeReads refuses a read past the end before reading it, so a record
             # longer than what is left is a cut, whatever its length says
-            for rec in StreamReader(src, emit_chunks=True, validate_crcs=True, record_size_limit=None).records:
+            # _WholeReads has the read(n) the stream reader calls (and nothing else of a file)
+            stream = StreamReader(cast(IO[bytes], src), emit_chunks=True, validate_crcs=True, record_size_limit=None)
+            for rec in stream.records:
                 take(breakup_chunk(rec, validate_crc=True) if isinstance(rec, mcap_records.Chunk) else (rec,))
                 end = src.pos
             return schemas, channels, messages, None

@@ -3,7 +3,7 @@ elevator, each disturbance channel with its estimate, and the adaptation (Theta1
 of the laws that adapt; retunes and law switches marked on the time axis."""
 from __future__ import annotations
 
-from typing import Mapping, NamedTuple, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -17,7 +17,8 @@ FLOWN, COMMAND, ESTIMATE = "tab:blue", "k", "tab:orange"
 #: Theta1's components, then Theta2: none of them the law switch's purple.
 THETA_COLOURS = ("tab:green", "tab:red", "tab:cyan", "tab:brown")
 #: How a retune and a law switch cross every panel.
-MARK_STYLE = {False: {"color": "0.35", "ls": "-.", "lw": 0.9}, True: {"color": "tab:purple", "ls": "-", "lw": 1.3}}
+MARK_STYLE: dict[bool, dict[str, Any]] = {False: {"color": "0.35", "ls": "-.", "lw": 0.9},
+                                          True: {"color": "tab:purple", "ls": "-", "lw": 1.3}}
 
 
 class Mark(NamedTuple):
@@ -46,7 +47,7 @@ def figure(series: Mapping[str, np.ndarray], r: np.ndarray, title: str, path: st
     t = series["t"]
     x, y = series["x"], series["y"]
     dhat, theta1 = series.get("dhat"), series.get("theta1")
-    marks = [Mark(*m) for m in marks]
+    drawn = [Mark(*m) for m in marks]
     deg = np.degrees
     adaptive = theta1 is not None
     fig = Figure(figsize=(14, 14.5 if adaptive else 12), layout="constrained")
@@ -82,7 +83,7 @@ def figure(series: Mapping[str, np.ndarray], r: np.ndarray, title: str, path: st
     if dhat is not None:
         key.append((Line2D([], [], color=ESTIMATE, ls="--"), "observer's estimate dhat"))
     flat = [ax for row in axes for ax in row]
-    if adaptive:
+    if theta1 is not None:  # adaptive
         a1, a2 = fig.add_subplot(grid[4, :2], sharex=first), fig.add_subplot(grid[4, 2], sharex=first)
         for j, (name, unit) in enumerate(THETA1):
             a1.plot(t, theta1[:, j], color=THETA_COLOURS[j], label=f"Theta1[{name}] ({unit})")
@@ -103,8 +104,8 @@ def figure(series: Mapping[str, np.ndarray], r: np.ndarray, title: str, path: st
     for ax in bottom:
         ax.set_xlabel("t (s)")
     mark_labels = [f"{n}: t = {m.t_s:.3f} s, {'law switch' if m.law_switch else 'retune'}: {m.label}"
-                   for n, m in enumerate(marks, 1)]
-    for n, (m, label) in enumerate(zip(marks, mark_labels), 1):
+                   for n, m in enumerate(drawn, 1)]
+    for n, (m, label) in enumerate(zip(drawn, mark_labels), 1):
         style = MARK_STYLE[m.law_switch]
         for ax in flat:
             ax.axvline(m.t_s, label=label, **style)
@@ -114,9 +115,9 @@ def figure(series: Mapping[str, np.ndarray], r: np.ndarray, title: str, path: st
     # the title heads the key: constrained layout would lay a suptitle over an outside legend
     fig.legend(*zip(*key), loc="outside upper center", ncol=len(key), fontsize=9, frameon=False, title=title,
                title_fontsize=12)
-    if marks:
-        handles = [Line2D([], [], **MARK_STYLE[m.law_switch]) for m in marks]
-        fig.legend(handles, mark_labels, loc="outside lower left", ncol=1 if len(marks) < 4 else 2, fontsize=9,
+    if drawn:
+        handles = [Line2D([], [], **MARK_STYLE[m.law_switch]) for m in drawn]
+        fig.legend(handles, mark_labels, loc="outside lower left", ncol=1 if len(drawn) < 4 else 2, fontsize=9,
                    frameon=False)
     if path is not None:
         fig.savefig(path, dpi=90)

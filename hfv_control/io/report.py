@@ -122,7 +122,11 @@ def comparison_table(results: Iterable[Mapping], *, markdown: bool = False) -> s
     """Table-3/4 style: per run, our summary then the paper's matching row, for a flight of the
     scenario as configured and as long as the paper's (a note says when one was left out: a run
     with parameters changed from its scenario's, ``changed_from_scenario``, is another flight)."""
-    rows, other, changed, short, unknown = [], set(), set(), set(), False
+    rows: list[list[str]] = []
+    other: set[float] = set()
+    changed: set[str] = set()
+    short: set[tuple[float, float]] = set()
+    unknown = False
     for r in results:
         d, w = r.get("duration_s"), r.get("ess_window_s")
         if d is not None and w is not None and d <= w:
@@ -138,7 +142,7 @@ def comparison_table(results: Iterable[Mapping], *, markdown: bool = False) -> s
             unknown = True
         elif diff or retuned:
             changed.update(diff, retuned)
-        elif d not in (None, PAPER_DURATION_S):
+        elif d is not None and d != PAPER_DURATION_S:
             other.add(d)
         else:
             rows.append(["", "", "paper"] + _paper_cells(paper))

@@ -15,7 +15,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 from hfv_ros import environment
 
@@ -30,6 +30,7 @@ class ChildError(RuntimeError):
     """A child process that cannot be started."""
 
 
+_PRCTL: Callable[..., int] | None
 try:  # loaded here, not in the forked child: no dlopen between fork and exec
     _PRCTL = ctypes.CDLL("libc.so.6", use_errno=True).prctl
 except OSError:  # not Linux (no libc.so.6): the process-group stop still applies
@@ -62,7 +63,7 @@ def find_executable(name: str) -> str:
 
 def child_environment(extra: Mapping[str, str] | None = None) -> dict[str, str]:
     """This process's environment with the package's ROS policy, for a child."""
-    env = environment.configure(dict(os.environ))
+    env = dict(environment.configure(dict(os.environ)))
     env["PYTHONUNBUFFERED"] = "1"
     env.update(extra or {})
     return env

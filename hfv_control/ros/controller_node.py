@@ -221,9 +221,11 @@ class ControllerNode(ParamNode):
         if observers and observers <= self.book.names():
             return True
         silent = sorted(observers - self.book.names())
-        if silent and self.silent_since is None:
+        if not silent:
+            pass
+        elif self.silent_since is None:
             self.silent_since = time.monotonic()
-        elif silent and not self.told_silent and time.monotonic() - self.silent_since > SILENT_WARN_S:
+        elif not self.told_silent and time.monotonic() - self.silent_since > SILENT_WARN_S:
             self.told_silent = True
             self.get_logger().warning(
                 f"not ready yet: {', '.join(silent)} publish{'es' if len(silent) == 1 else ''}"
@@ -281,7 +283,8 @@ class ControllerNode(ParamNode):
             self.diag.count("rejected_outputs", f"rejected outputs {list(data)!r}: need {len(T.OUTPUTS)} finite values")
             return
         cmd_ns = T.seconds_to_ns(data[CMD_STAMP]) if data[CMD_STAMP] >= 0 else -1
-        if self.awaiting_plant and cmd_ns >= 0 and cmd_ns >= self.start_ns:
+        # awaiting_plant is set only with start_ns
+        if self.awaiting_plant and self.start_ns is not None and cmd_ns >= 0 and cmd_ns >= self.start_ns:
             self.awaiting_plant = False
             self.get_logger().warning(
                 f"the plant flies this controller's commands again (since {data[CMD_STAMP]:.6f} s,"
@@ -375,6 +378,7 @@ class ControllerNode(ParamNode):
         th1, th2, xm = self.ctrl.adaptation()  # Theta_k, xm_k: the values u_k uses
         if finite(x):
             if self.ctrl.needs_qdot:
+                assert measured is not None  # on_state steps an indi law only once its qdot is in
                 qdot, flown = measured
                 source = self.p["indi.u_source"]
                 before = (None if source == "command" or (source == "flown" and math.isnan(flown)) else

@@ -219,8 +219,8 @@ class ObserverNode(ParamNode):
         self.sub_out = M.subscription(self, T.OUTPUTS_TOPIC, self.on_outputs, T.LOOP_SUB, raw=True)
         self.steps = RealtimeSteps(self) if self.p["mode"] == "realtime" else LockstepSteps(self)
         if isinstance(self.steps, RealtimeSteps):  # a report lost at the end of a flight: a bounded wait
-            self.wait_timer = wall_timer(self, RealtimeSteps.WAIT_LIMIT_S / 2,
-                                         lambda: self.steps.expire(time.monotonic()))
+            steps = self.steps  # the node's for good (mode is read-only)
+            self.wait_timer = wall_timer(self, RealtimeSteps.WAIT_LIMIT_S / 2, lambda: steps.expire(time.monotonic()))
         #: The elevator flown, as the law's actuator model says for the commands (as offline,
         #: hfv_control.core.laws.Law); None = not known yet (joined mid-flight).
         self.u_flown: np.ndarray | None = np.zeros(1)

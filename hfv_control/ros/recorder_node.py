@@ -119,7 +119,8 @@ class Recorder(ParamNode):
         """Open the next bag and start describing the flight afresh."""
         self.flights += 1
         self.bag_dir = self.base_dir if self.flights == 1 else f"{self.base_dir}-{self.flights}"
-        self.writer = BagWriter(self.bag_dir, storage=self.storage, namespace=self.get_namespace()).__enter__()
+        self.writer: BagWriter | None = BagWriter(self.bag_dir, storage=self.storage,
+                                                  namespace=self.get_namespace()).__enter__()
         self.described: dict[str, dict] = {}
         self.missing: list[str] = []
         self.asked: dict[str, float] = {}  # node -> when its parameters were last asked for
@@ -149,6 +150,7 @@ class Recorder(ParamNode):
                     return
                 self.awaiting_next = False
                 self.new_bag()
+            assert self.writer is not None  # new_bag() opened one
             self.flight_ns = max(self.flight_ns, ns)
             self.writer.write(topic, ns, data)
         return record
@@ -252,7 +254,7 @@ class Recorder(ParamNode):
     def ready_to_record(self) -> bool:
         """Every node described and every loop topic matched: declare the topics with the QoS
         their publishers offer, and say so."""
-        if not self.run_set or self.unpublished():
+        if not self.run_set or self.unpublished() or self.writer is None:
             return False
         if not self.topics_added:
             for t in T.RECORDED:

@@ -25,6 +25,7 @@ from rclpy.task import Future
 from hfv_control import topics as T
 from hfv_plant.plant import build_plant, period_ns, step_count
 from hfv_ros import environment, messages as M, signals
+from hfv_ros.params import ParamNode
 from hfv_ros.spin import ReadyAnnouncer, make_executor
 from hfv_ros.timers import wall_timer
 
@@ -47,6 +48,21 @@ TOPICS = T.LOOP + (T.STATE_TRUE,)
 FLOWN = ("completed", "realtime_missed")
 
 
+class RosRun(Run):
+    """A run flown through the ROS nodes: the offline :class:`~hfv_control.sim.offline.Run`,
+    and what only a ROS run has (set by :func:`_result`). No dataclass of its own: its fields,
+    comparison and series are Run's."""
+
+    #: wall time of the stepping itself (the first state seen .. everything received), without start-up
+    loop_wall_s: float
+    #: the plant's end report (hfv/done)
+    report: dict | None
+    #: the retunes the nodes announced on hfv/applied (:func:`applied_changes`)
+    retunes: list[dict]
+    #: steps without a command (realtime only: the controller was down; the plant held the last one)
+    missing_commands: int
+
+
 class RunError(RuntimeError):
     """A ROS run that did not complete."""
 
@@ -67,6 +83,8 @@ class Collector(Node):
     #: Realtime: once the plant is done and every state is in, commands still missing after
     #: this long without a new one are taken as never sent (a controller that was down).
     DRAIN_S = 1.0
+    #: wall time of the stepping (set once the run is complete, by _wait)
+    loop_wall_s: float
 
     def __init__(self, n_steps: int, h_ns: int, realtime: bool = False, **kwargs):
         super().__init__("collector", **kwargs)
@@ -172,7 +190,7 @@ def node_parameters(specs, p: Mapping[str, Any]) -> list[Parameter]:
     return [Parameter(s.name, value=list(p[s.name]) if isinstance(p[s.name], tuple) else p[s.name]) for s in specs]
 
 
-def _result(p: Mapping[str, Any], c: Collector) -> Run:
+def _result(p: Mapping[str, Any], c: Collector) -> RosRun:
     c.unpack()
     plant = build_plant(p)
     n = c.n
@@ -182,12 +200,11 @@ def _result(p: Mapping[str, Any], c: Collector) -> Run:
     u_applied = np.full(n, np.nan)  # flown over [t_k, t_k+1]: reported with the outputs at t_k+1
     u_applied[:-1] = c.y[1:, APPLIED]
     truth = np.where(np.isnan(c.x_true), c.x, c.x_true)  # hfv/state is the truth while the sensors are ideal
-    run = Run(dict(p), plant.iy_ratio, t, truth, c.u, c.d, dhat, c.adapt[:, 0:3], c.adapt[:, 3], c.adapt[:, 4:7],
+    run = RosRun(dict(p), plant.iy_ratio, t, truth, c.u, c.d, dhat, c.adapt[:, 0:3], c.adapt[:, 3], c.adapt[:, 4:7],
               c.y[:, MEASURED], r, u_applied=u_applied, x_meas=c.x)
     run.loop_wall_s = getattr(c, "loop_wall_s", float("nan"))  # stepping only, without start-up
     run.report = c.done
     run.retunes = applied_changes(c.applied)
-    #: Steps without a command (realtime only: the controller was down; the plant held the last one).
     run.missing_commands = int(np.isnan(c.u).sum())
     if run.missing_commands:
         sys.stderr.write(f"ros run: {run.missing_commands} of {n} steps have no command (the controller was"
@@ -291,7 +308,7 @@ def _waited(p: Mapping[str, Any], bag: str | None) -> list[str]:
 def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: bool = False,
                    extra_nodes=(), bag: str | None = None, storage: str = "mcap",
                    replace: Mapping[str, Callable[..., Node]] | None = None,
-                   inspect: Callable[[dict[str, Node]], None] | None = None, quiet: bool = False) -> Run:
+                   inspect: Callable[[dict[str, Node]], None] | None = None, quiet: bool = False) -> RosRun:
     """All four nodes and the collector in this process, one EventsExecutor.
 
     ``extra_nodes`` are factories ``f(context) -> Node`` spun with the others. ``replace``
@@ -306,18 +323,19 @@ def run_in_process(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: 
 
     # created in this order, their readers of a state are served in it: the controller's first, so
     # that the command (the input a realtime step waits for longest) goes out before the others work
-    classes = {"plant": plant_node.PlantNode, "controller": controller_node.ControllerNode,
-               "disturbance_injector": disturbance_node.DisturbanceInjector, "observer": observer_node.ObserverNode}
-    unknown = set(replace or ()) - set(classes)
+    standard: dict[str, type[ParamNode]] = {
+        "plant": plant_node.PlantNode, "controller": controller_node.ControllerNode,
+        "disturbance_injector": disturbance_node.DisturbanceInjector, "observer": observer_node.ObserverNode}
+    unknown = set(replace or ()) - set(standard)
     if unknown:
         raise ValueError(f"replace: unknown node(s) {', '.join(sorted(unknown))}:"
-                         f" expected some of {', '.join(classes)}")
-    specs = {name: cls.SPECS for name, cls in classes.items()}
-    classes.update(replace or {})
+                         f" expected some of {', '.join(standard)}")
+    specs = {name: cls.SPECS for name, cls in standard.items()}
+    classes: dict[str, Callable[..., Node]] = {**standard, **(replace or {})}
     environment.configure()
     ctx = Context()
     signals.rclpy_init([], context=ctx)
-    nodes = []
+    nodes: list[Node] = []
     try:
         factories = list(extra_nodes) + [f for f in (_recorder(bag, storage),) if f is not None]
         plant_p = dict(p, **{"lockstep.wait_for": tuple(_waited(p, bag))})
@@ -374,7 +392,7 @@ def params_yaml(p: Mapping[str, Any]) -> dict:
 def run_multiprocess(p: Mapping[str, Any], *, timeout_s: float = 600.0, progress: bool = False,
                      bag: str | None = None, storage: str = "mcap", expendable: Sequence[str] = (),
                      hook: Callable[[NodeProcesses, int], None] | None = None,
-                     keep_logs: str | None = None) -> Run:
+                     keep_logs: str | None = None) -> RosRun:
     """Each node in its own process (its installed executable); the collector here.
 
     ``expendable`` names nodes whose death does not end the run (fault tests: the controller

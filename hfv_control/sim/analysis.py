@@ -140,7 +140,8 @@ def build_loop(p: Mapping[str, Any], domain: str, *, theta: tuple[Sequence[float
         phi, gam_b = rk4.phi_t.T, rk4.gamma_t.T @ plant.b
         if qdot:  # qdot_meas,k = A[1] x_k + B[1] u_flown,k-1: the actuator's second output
             c = np.vstack([np.eye(3), plant.a[1]] + ([np.zeros(3)] if flown else []))
-            d = np.vstack([np.zeros((3, 2)), [0.0, plant.b[1]]] + ([[0.0, 1.0]] if flown else []))
+            d_rows: list[Any] = [np.zeros((3, 2)), [0.0, plant.b[1]]] + ([[0.0, 1.0]] if flown else [])
+            d = np.vstack(d_rows)
             air = control.ss(phi, np.column_stack([gam_b, np.zeros(3)]), c, d, dt)
         else:
             air = control.ss(phi, gam_b[:, None], np.eye(3), np.zeros((3, 1)), dt)
@@ -279,7 +280,7 @@ def _controller(p: Mapping[str, Any], ctrl: Controller | IndiController, a0: np.
     else:
         dhat = delta = np.zeros_like(x)
     # u_ndi (cascade) or INDI's pitch-acceleration command nu: both affine in (x, r, dhat, delta)
-    inv = ctrl.command if qdot else ctrl.inversion
+    inv = ctrl.command if isinstance(ctrl, IndiController) else ctrl.inversion  # qdot: the indi laws
     nu = inv.kx @ x + inv.kr @ r + inv.kd @ dhat + inv.kdelta @ delta
     # the law's model of the actuator: states xi, fed with u below; y_prev its output of the last step
     needs_model = ctrl.uses_observer or (qdot and dt and p["indi.u_source"] == "model")
@@ -287,7 +288,7 @@ def _controller(p: Mapping[str, Any], ctrl: Controller | IndiController, a0: np.
         xi, xi_next = f.states("model", model.nstates) if model.nstates else (np.zeros((0, f.eye.shape[1])), None)
         if qdot and dt:
             y_prev, y_prev_next = f.states("model_prev")
-    if qdot:
+    if isinstance(ctrl, IndiController):  # qdot
         source = p["indi.u_source"] if dt or p["indi.u_source"] == "flown" else "command"
         before = {"flown": lambda: f.inputs(4, 1)[0], "model": lambda: y_prev[0], "command": lambda: None}[source]()
         u = _indi(f, ctrl, nu, f.inputs(3, 1)[0], dt, before)

@@ -52,7 +52,7 @@ import shlex
 import sys
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator, Mapping
 
 import numpy as np
 from tqdm import tqdm
@@ -65,6 +65,9 @@ from hfv_control.sim.offline import ACTUATOR_KEYS
 from hfv_control.sim.scenarios import check_scenario, run_parameters
 from hfv_control.core.laws import LAWS
 from hfv_control.core.specs import SCHEMA
+
+if TYPE_CHECKING:
+    from dask.typing import Key
 
 #: What ``--vary`` can draw per run, and how (``S + i`` is the run's draw seed).
 VARIATIONS: dict[str, str] = {
@@ -90,7 +93,8 @@ VARIATIONS: dict[str, str] = {
                     "per run only when delta_iy is varied too",
 }
 #: The variations that take a range ``NAME=LO:HI``; ``None``: the default depends on the scenario.
-RANGED = {"elevator_delay_steps": None, "elevator_bandwidth_rad_s": None, "sensor_noise": (0.0, 2.0)}
+RANGED: dict[str, tuple[float, float] | None] = {"elevator_delay_steps": None, "elevator_bandwidth_rad_s": None,
+                                                 "sensor_noise": (0.0, 2.0)}
 DEFAULT_VARY = ("delta_iy",)
 DEFAULT_LAWS = ("nominal", "adaptive", "hybrid")
 DEFAULT_CHUNK = 250
@@ -229,7 +233,9 @@ class Campaign:
                                          " give a range (elevator_bandwidth_rad_s=LO:HI) or --set a bandwidth")
                 out[v] = (w / 2.0, 2.0 * w)
             else:
-                out[v] = RANGED[v]
+                fixed = RANGED[v]
+                assert fixed is not None  # the names without a fixed range are those above
+                out[v] = fixed
         lo, hi = out.get("elevator_bandwidth_rad_s", (1.0, 1.0))
         if lo == 0.0 and hi > 0.0:
             raise ParameterError("--vary elevator_bandwidth_rad_s: LO must be > 0 (0 is the ideal servo, not a"
@@ -475,7 +481,7 @@ def _run_local(tasks: Iterable[ChunkTask], workers: int, progress: tqdm, sink: S
     """One chunk after the other in this process, each spread over ``workers`` numba threads."""
     import numba
     threads = numba.get_num_threads()
-    numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]  # set at import
     try:
         for task in tasks:
             sink(task, run_chunk(task, parallel=workers > 1))
@@ -518,7 +524,7 @@ def _run_dask(c: Campaign, workers: int, scheduler: str | None, progress: tqdm, 
         campaign = client.scatter(c, broadcast=True)
         order = c.order()
         running = as_completed()
-        index: dict[str, int] = {}  # a future's key -> its chunk's place in the order
+        index: dict[Key, int] = {}  # a future's key -> its chunk's place in the order
         back = [False] * len(order)
         first_out = submitted = 0  # the first chunk not back yet; how many were submitted
         tag = uuid.uuid4().hex

@@ -121,6 +121,10 @@ class BatchRun:
         """Run ``i`` as a :class:`Run` (needs ``record='full'``)."""
         if self.x is None:
             raise ValueError("this batch kept only theta's metrics (record='theta')")
+        # record='full' keeps every series (simulate_batch), not x alone
+        assert (self.u is not None and self.d is not None and self.dhat is not None and self.theta1 is not None
+                and self.theta2 is not None and self.xm is not None and self.u_applied is not None
+                and self.x_meas is not None)
         xs, us, ds = self.x[:, i], self.u[:, i], self.d[:, i]
         plant = self.plant.plants[i]
         # measured at t_k with the inputs held over the period before it (none before t_0),

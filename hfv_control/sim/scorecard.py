@@ -39,10 +39,10 @@ AS_PRINTED = {"adaptive.hedging": False,
                                                             "adaptive.theta2_min", "adaptive.theta2_max")}}
 
 
-def realistic_flights(law: str, runs: int, sets: Mapping[str, Any] = ()) -> dict[str, Any]:
+def realistic_flights(law: str, runs: int, sets: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """paper_realistic flown by ``law`` (with ``sets``), seeds 0..runs-1: seed 0's theta, the shares
     that settle and diverge, the elevator activity and, adaptive laws, the final-Theta margin."""
-    real = run_parameters(REALISTIC, law=law, sets=dict(sets))
+    real = run_parameters(REALISTIC, law=law, sets=dict(sets or {}))
     batch = simulate_batch([dict(real, seed=s) for s in range(runs)], record="theta")
     res = batch.theta_results
     out = {

@@ -108,8 +108,9 @@ def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
 #: One colour per domain, the same in the Bode and the Nyquist panels; the continuous curves
 #: and markers are drawn wide and the discrete ones narrow over them, so neither hides the
 #: other where they agree.
-DOMAIN_STYLE = {"continuous": {"color": "tab:blue", "lw": 2.6, "ms": 12.0, "mew": 2.6, "zorder": 2},
-                "discrete": {"color": "tab:orange", "lw": 1.2, "ms": 7.0, "mew": 1.3, "zorder": 3}}
+DOMAIN_STYLE: dict[str, dict[str, Any]] = {
+    "continuous": {"color": "tab:blue", "lw": 2.6, "ms": 12.0, "mew": 2.6, "zorder": 2},
+    "discrete": {"color": "tab:orange", "lw": 1.2, "ms": 7.0, "mew": 1.3, "zorder": 3}}
 #: The Nyquist view reaches a -1/k marker only up to this distance from the origin: further out,
 #: -1 and the unit circle shrink until the phase margin cannot be read; the rest are named in a note.
 NYQUIST_VIEW = 4.0
@@ -188,9 +189,9 @@ def figure(loops: dict[str, dict[str, Any]], results: dict[str, dict[str, dict[s
         mag.set_title(f"{law}: magnitude of L = -K P")
         ph.set_title(f"{law}: phase of L, margins")
         (x_min, x_max), half, out = _nyquist_view(markers)
-        for domain, k, m in markers:
-            if abs(m) <= NYQUIST_VIEW:
-                nyq.plot(m, 0.0, "x", label=f"{domain}: -1/k = {m:.3g} (k = {k:.4g})", **DOMAIN_STYLE[domain])
+        for domain, k, point in markers:
+            if abs(point) <= NYQUIST_VIEW:
+                nyq.plot(point, 0.0, "x", label=f"{domain}: -1/k = {point:.3g} (k = {k:.4g})", **DOMAIN_STYLE[domain])
         circle = np.exp(1j * np.linspace(0.0, 2.0 * np.pi, 361))
         nyq.plot(circle.real, circle.imag, color="0.5", lw=0.7, ls=":", label="|L| = 1")
         nyq.plot(-1.0, 0.0, "P", ms=8, color="k", label="-1")
@@ -202,7 +203,7 @@ def figure(loops: dict[str, dict[str, Any]], results: dict[str, dict[str, dict[s
         nyq.set_ylabel("Im L")
         nyq.set_title(f"{law}: Nyquist of L near -1")
         nyq.grid(True, lw=0.4, alpha=0.6)
-        legend = {}  # one legend a row, beside it: inside a panel it would cover the curves
+        legend: dict[str, Any] = {}  # one legend a row, beside it: inside a panel it would cover the curves
         for ax in row:
             for handle, label in zip(*ax.get_legend_handles_labels()):
                 legend.setdefault(label, handle)

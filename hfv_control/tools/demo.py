@@ -122,7 +122,7 @@ def _in_workers(tasks, jobs: int, by_index: dict) -> None:
         # A terminal's Ctrl-C reached the workers too (same process group); if only this process
         # was signalled, pass it on. Each ends its run with the bag closed; then none is left.
         for w in workers:
-            if w.is_alive():
+            if w.is_alive() and w.pid is not None:  # alive: started, so it has a pid
                 try:
                     os.kill(w.pid, signal.SIGINT)
                 except ProcessLookupError:

@@ -259,9 +259,9 @@ def do_load(c: Client, args) -> int:
     except ArgumentError as e:
         raise ParamError(str(e)) from None
     table = RosArguments()
-    for pattern, params in sections:
+    for pattern, section in sections:
         if not (args.no_use_wildcard and pattern in ("/**", "**")):
-            table.add(pattern, params)
+            table.add(pattern, section)
     values = table.overrides(node)
     if not values:
         raise ParamError(f"{args.parameter_file} has no parameters for {node}")

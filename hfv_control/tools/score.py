@@ -30,9 +30,10 @@ from hfv_control.io.report import comparison_table, fmt_num, fmt_ts, render, wri
 from hfv_control.tools.common import ToolError, ToolParser, console, writes
 
 
-def flown_laws(f: Flight) -> list[str]:
-    """The laws the flight flew: its start law, then each one it was switched to (a retune of
-    ``law``; once, though every node that has the parameter announces it)."""
+def flown_laws(f: Flight) -> list[str | None]:
+    """The laws the flight flew: its start law (None: the run description names none), then each
+    one it was switched to (a retune of ``law``; once, though every node that has the parameter
+    announces it)."""
     laws = [f.info.get("law")]
     for ch in f.retunes:
         if ch["parameter"] == "law" and ch["new"] != laws[-1]:

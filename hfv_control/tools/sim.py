@@ -5,7 +5,7 @@ import argparse
 import csv
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -17,6 +17,9 @@ from hfv_control.tools.common import (Interrupted, ToolError, ToolParser, add_sc
                                       parameters_from, require_positive, writes)
 from hfv_control.io.report import channel_table, comparison_table, paper_row, write_json
 from hfv_control.sim.scenarios import changed_from_scenario
+
+if TYPE_CHECKING:  # not at run time: the offline core is imported when a flight needs it
+    from hfv_control.sim.offline import Run
 
 CSV_HEADER = ("t", "alpha", "q", "theta", "u", "dhat1", "dhat2", "dhat3", "theta2", "u_applied")
 
@@ -113,6 +116,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if (args.multiprocess or args.bag) and not args.ros:
         ap.error("--multiprocess and --bag need --ros")
     require_positive(ap, "--timeout", args.timeout)
+    run: Run
     try:
         params = parameters_from_args(args)
         if args.ros:
@@ -125,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             go = runner.run_multiprocess if args.multiprocess else runner.run_in_process
             saved = signals.install()
             try:
-                run = go(params, timeout_s=args.timeout, progress=True, bag=args.bag, storage=args.storage)
+                ros_run = go(params, timeout_s=args.timeout, progress=True, bag=args.bag, storage=args.storage)
             except runner.RunInterrupted as e:
                 raise Interrupted(str(e).removeprefix("interrupted ") + (
                     f"; the bag {args.bag} is closed and readable up to there (scored as incomplete)"
@@ -134,8 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ToolError(str(e), status=1) from None
             finally:
                 signals.restore(saved)
-            if run.report and "realtime" in run.report:
-                print(f"hfv-sim: {runner.realtime_summary(run.report)}", file=sys.stderr)
+            if ros_run.report and "realtime" in ros_run.report:
+                print(f"hfv-sim: {runner.realtime_summary(ros_run.report)}", file=sys.stderr)
+            run = ros_run
         else:
             from hfv_control.sim.offline import simulate
             from hfv_ros import signals
@@ -144,9 +149,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ParameterError, LawError) as e:
         raise ToolError(str(e)) from None
     res = result_dict(run)
-    status = (getattr(run, "report", None) or {}).get("status", "completed")
+    report = getattr(run, "report", None) or {}
+    status = report.get("status", "completed")
     if status != "completed":  # flown to its end, but not a result (a realtime flight that missed its rate)
-        withhold(res, status, run.report.get("reason", ""))
+        withhold(res, status, report.get("reason", ""))
     with writes():
         if args.csv:
             write_csv(args.csv, run)
