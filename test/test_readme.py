@@ -1,20 +1,13 @@
-"""The documents say what the code does: the parameter table is the schema's (regenerate:
-python -m hfv_control.tools.docs --write docs/parameters.md), and the README is a front page."""
+"""The documents say what the code does (the generated parts: test_docs_tables.py), and the README is
+a front page."""
 from pathlib import Path
 
 from hfv_control.core.specs import SCHEMA
 from hfv_control.core.specs import RECORDER_SPECS
-from hfv_control.tools.docs import BEGIN, END, parameter_table
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 PARAMETERS = ROOT / "docs" / "parameters.md"
-
-
-def test_parameter_table_is_current():
-    text = PARAMETERS.read_text(encoding="utf-8")
-    start, end = text.index(BEGIN), text.index(END) + len(END)
-    assert text[start:end] == parameter_table()
 
 
 def test_every_parameter_is_in_the_table():
