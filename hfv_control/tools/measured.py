@@ -4,8 +4,8 @@ check that the files hold exactly what these functions return.
 
 Each table keeps the layout and the rounding its document had when it was copied by hand, one
 rule a column, so that a regenerated file differs only where the package's numbers did. The
-computations are cached: a table shares its flights with the others in one process (the campaign
-rows of two tables).
+computations are cached: a table shares its flights with the others in one process (the sentence
+of both documents, the campaign rows of two tables).
 """
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import contextlib
 import functools
 import io
 import math
-from typing import Any, Callable, Mapping, Sequence
+import textwrap
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -65,6 +66,11 @@ def _ms(v: float | None, places: int = 2) -> str:
     return "-" if v is None else f"{1e3 * v:.{places}f}"
 
 
+def _paragraph(text: str) -> str:
+    """A sentence wrapped as the documents wrap theirs."""
+    return textwrap.fill(text, width=95, break_on_hyphens=False)
+
+
 def _join(cells: Sequence[str], sep: str) -> str:
     return cells[0] if len(set(cells)) == 1 else sep.join(cells)
 
@@ -76,6 +82,14 @@ def _join(cells: Sequence[str], sep: str) -> str:
 def _flight(scenario: str, law: str, seed: int = 0):
     run = simulate(run_parameters(scenario, law=law, sets={"seed": seed}))
     return run, run.score()["channels"]["theta"]
+
+
+@functools.lru_cache(maxsize=None)
+def _seeds(scenario: str, law: str, seeds: int) -> tuple[tuple[dict, ...], np.ndarray]:
+    """Theta's metrics of seeds 0..seeds-1 and their inertia ratios (one batch)."""
+    batch = simulate_batch([run_parameters(scenario, law=law, sets={"seed": s}) for s in range(seeds)],
+                           record="theta")
+    return tuple(batch.theta_metrics(i).as_dict() for i in range(seeds)), batch.iy_ratio
 
 
 def _ts(m: Mapping[str, Any], places: int) -> str:
@@ -128,6 +142,39 @@ def design_measured() -> str:
     rows = [_theta_row(s, laws, sep=" / ", ts_places=3, ess_digits=3, ov=lambda v: decimals(v, 3, at_most=2),
                        still=True) for s, laws in DESIGN_ROWS]
     return render(HEAD, rows, markdown=True)
+
+
+#: The seeds the documents average over.
+SEEDS = 10
+
+
+def harsh_ratio() -> str:
+    """README.md and docs/design.md alike: how much smaller the hybrid law's error is than the nominal law's."""
+    nominal, _ = _seeds("paper_harsh", "nominal", SEEDS)
+    hybrid, _ = _seeds("paper_harsh", "hybrid", SEEDS)
+    ratios = [n["ess"] / h["ess"] for n, h in zip(nominal, hybrid)]
+    return _paragraph(f"In paper_harsh theta's steady-state error (ess) under the nominal law is {ratios[0]:.1f}"
+                      f" times the hybrid law's at seed 0, and {np.mean(ratios):.1f} times on average over seeds"
+                      f" 0-{SEEDS - 1} ({min(ratios):.1f} to {max(ratios):.1f}).")
+
+
+def design_seeds() -> str:
+    """docs/design.md section 4: the hybrid and nominal laws over seeds 0-9."""
+    hybrid, iy = _seeds("paper_harsh", "hybrid", SEEDS)
+    nominal, _ = _seeds("paper_harsh", "nominal", SEEDS)
+    if not all(m["settled"] for m in hybrid):
+        raise ValueError("the hybrid law no longer settles at every seed of paper_harsh: the sentence says it does")
+
+    def same(values: Iterable[str]) -> str:
+        cells = sorted(set(values))
+        return cells[0] if len(cells) == 1 else f"{cells[0]} to {cells[-1]}"
+    ts = same(f"{m['ts_s']:.2f}" for m in hybrid)
+    ess = same(sci(m["ess"], 3) for m in hybrid)
+    ov = same(decimals(m["ov_pct"], 3, at_most=2) for m in hybrid)
+    mean_ess, mean_ov = np.mean([m["ess"] for m in nominal]), np.mean([m["ov_pct"] for m in nominal])
+    return _paragraph(f"Over seeds 0-{SEEDS - 1} (Iy/Iy0 from {min(iy):.2f} to {max(iy):.2f}) `hybrid` gives {ts} s,"
+                      f" {ess} rad and {ov} % at every seed; `nominal` averages {sci(mean_ess, 3)} rad and"
+                      f" {mean_ov:.1f} %.")
 
 
 def readme_hfv_sim() -> str:
