@@ -459,7 +459,9 @@ def scorecard_floor() -> str:
         settled = sum(bool(x["settled"]) for x in run["metrics"])
         dm = _ms(m["delay_margin_s"])
         if _adapting(p):
-            dm += f" ({1e3 * min(_final_margins(law, key, CAMPAIGN_SEEDS)):.1f} at the final Theta)"
+            finals = _final_margins(law, key, CAMPAIGN_SEEDS)
+            dm += (" (unstable at a final Theta)" if None in finals else
+                   f" ({1e3 * min(finals):.1f} at the final Theta)")
         ess = "unstable" if unstable else _ess_pair([x["ess"] for x in run["metrics"]])
         rows.append([design, how, ess, str(settled), dm, sig(run["rate_rms_deg_s"], 3)])
     return render(head, rows, markdown=True)
