@@ -46,7 +46,8 @@ def test_every_part_is_in_a_document_and_every_marker_names_a_part():
 
 def test_check_names_a_stale_part_and_write_regenerates_it_in_place(tmp_path, capsys):
     doc = tmp_path / "doc.md"
-    indented = f"- a list item:\n\n  {docs.begin('analysis-theta1-q')}\n\n  | old |\n\n  {docs.end('analysis-theta1-q')}\n"
+    part = "analysis-theta1-q"
+    indented = f"- a list item:\n\n  {docs.begin(part)}\n\n  | old |\n\n  {docs.end(part)}\n"
     doc.write_text(f"intro\n\n{docs.begin('design-derivatives')}\n\nstale\n\n{docs.end('design-derivatives')}\n\n{indented}")
     assert docs.main(["--check", str(doc)]) == 1
     err = capsys.readouterr().err

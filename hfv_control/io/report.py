@@ -41,9 +41,9 @@ def render(head: Sequence[str], rows: Sequence[Sequence[str]], *, left: int | It
     """A table: aligned text (the first ``left`` columns, or the columns ``left`` names, to the
     left, the others to the right), or markdown."""
     if markdown:
-        def line(row):  # an empty cell as "| |"
+        def cells(row):  # an empty cell as "| |"
             return "|" + "|".join(f" {c} " if str(c) else " " for c in row) + "|"
-        return "\n".join([line(head), "|" + "---|" * len(head)] + [line(r) for r in rows])
+        return "\n".join([cells(head), "|" + "---|" * len(head)] + [cells(r) for r in rows])
     lefts = set(range(left)) if isinstance(left, int) else set(left)
     widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
 

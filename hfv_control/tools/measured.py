@@ -255,9 +255,10 @@ def analysis_margins() -> str:
 
 #: docs/analysis.md's delay table: (label, law, sets, what the prediction assumes); the bisection flies
 #: up to :data:`DELAY_N_MAX` periods
-DELAY_ROWS = (("nominal", "nominal", {}, ""), ("hybrid", "hybrid", {}, ""),
-              ("indi (u_source command)", "indi", {"indi.u_source": "command"}, ""), ("indi", "indi", {}, ""),
-              ("indi_observer", "indi_observer", {}, ""), ("adaptive", "adaptive", {}, " (frozen)"))
+DELAY_ROWS: tuple[tuple[str, str, Mapping[str, Any], str], ...] = (
+    ("nominal", "nominal", {}, ""), ("hybrid", "hybrid", {}, ""),
+    ("indi (u_source command)", "indi", {"indi.u_source": "command"}, ""), ("indi", "indi", {}, ""),
+    ("indi_observer", "indi_observer", {}, ""), ("adaptive", "adaptive", {}, " (frozen)"))
 DELAY_N_MAX = 400
 
 
@@ -382,6 +383,7 @@ def _campaign(law: str, key: tuple, full: bool) -> dict:
         metrics += [batch.theta_metrics(i).as_dict() for i in range(len(chunk))]
         rates += list(batch.theta_results[:, K.R_RMS_RATE])
         if full:
+            assert batch.theta1 is not None and batch.theta2 is not None  # an adaptive law's full record
             after = batch.theta2[np.searchsorted(batch.t, 2.0):]
             low.append(float(np.min(after)))
             high.append(float(np.max(after)))
@@ -414,7 +416,7 @@ def _ess_pair(values: Sequence[float], decimal_from: float = math.inf) -> str:
 
 
 #: docs/scorecard.md's floor, the rows the package flies: (design, how, law, sets); "" repeats the design
-FLOOR_ROWS = (
+FLOOR_ROWS: tuple[tuple[str, str, str, Mapping[str, Any]], ...] = (
     ("hybrid", "the scenario's gains", "hybrid", FROZEN),
     ("hybrid, adapting (hedged, leaky)", "paper_realistic's own", "hybrid", {}),
     ("faster q loop", "`cascade.w_q` 30", "hybrid", {**FROZEN, "cascade.w_q": 30.0}),
@@ -460,15 +462,16 @@ def scorecard_floor() -> str:
         dm = _ms(m["delay_margin_s"])
         if _adapting(p):
             finals = _final_margins(law, key, CAMPAIGN_SEEDS)
-            dm += (" (unstable at a final Theta)" if None in finals else
-                   f" ({1e3 * min(finals):.1f} at the final Theta)")
+            stable = [f for f in finals if f is not None]
+            dm += (" (unstable at a final Theta)" if len(stable) < len(finals) else
+                   f" ({1e3 * min(stable):.1f} at the final Theta)")
         ess = "unstable" if unstable else _ess_pair([x["ess"] for x in run["metrics"]])
         rows.append([design, how, ess, str(settled), dm, sig(run["rate_rms_deg_s"], 3)])
     return render(head, rows, markdown=True)
 
 
 #: docs/analysis.md's cures: (label, sets, the seeds whose final loop is analysed, bold)
-CURES_ROWS = (
+CURES_ROWS: tuple[tuple[str, Mapping[str, Any], int, bool], ...] = (
     ("as printed", AS_PRINTED, 10, False),
     ("adaptation frozen (`adaptive.r1 = 0`, `r2 = 0`)", FROZEN, 10, False),
     ("hedging alone", {"adaptive.sigma": 0.0, **DEFAULT_BOX}, 10, False),
