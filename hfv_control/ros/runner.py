@@ -207,8 +207,10 @@ def _result(p: Mapping[str, Any], c: Collector) -> RosRun:
     run.retunes = applied_changes(c.applied)
     run.missing_commands = int(np.isnan(c.u).sum())
     if run.missing_commands:
-        sys.stderr.write(f"ros run: {run.missing_commands} of {n} steps have no command (the controller was"
-                         " silent; the plant held the last one)\n")
+        # the runner's record, not the plant's flight: a realtime plant can have flown a command that
+        # never reached the collector (its end report counts the steps it flew with a late one)
+        sys.stderr.write(f"ros run: {run.missing_commands} of {n} steps have no command in the record (none"
+                         " reached the runner for them)\n")
     return run
 
 
