@@ -78,7 +78,12 @@ class Player(Node):
         self.book = ReadyBook(self)  # the nodes that announced hfv/ready
 
     def matched(self, subscribers: int = 1) -> bool:
-        return all(p.get_subscription_count() >= subscribers for p in self.pubs.values())
+        """Every topic played has ``subscribers`` readers or more, and each reader the graph shows for
+        it is matched to this player's writer: one reader matched (a recorder's) says nothing of
+        another's (an observer's), and a reader not matched yet loses what comes before it is."""
+        def readers(pub) -> int:
+            return len(self.get_subscriptions_info_by_topic(pub.topic_name))
+        return all(p.get_subscription_count() >= max(subscribers, readers(p)) for p in self.pubs.values())
 
     def unready(self) -> list[str]:
         """The package's nodes reading what is played that have not announced ``hfv/ready`` (a
