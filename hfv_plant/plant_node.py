@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+import traceback
 from array import array
 from typing import Any, Mapping
 
@@ -496,7 +497,7 @@ class PlantNode(ParamNode):
         if self.p["mode"] == "realtime":  # the loop's thread first, so that its scheduling is said now
             self.pacer = Pacer(int(round(self.h_ns / self.p["realtime.speed"])), self.realtime_step,
                                priority=self.p["realtime.priority"], cpu=self.p["realtime.cpu"],
-                               name="plant-realtime")
+                               name="plant-realtime", on_error=self.loop_failed)
             self.get_logger().info(f"realtime loop: {self.target_rate_hz():g} steps a second, {self.pacer.prepare()}")
         # Whom this flight waited for: the others' writers hold their first message until those
         # reading it show in their graph (ReadyBook.expected_readers).
@@ -646,6 +647,12 @@ class PlantNode(ParamNode):
         self.finish("completed")
         return False
 
+    def loop_failed(self, error: BaseException) -> None:
+        """The realtime loop's step raised (its thread): the flight ends ``failed``, exit 1, with the
+        error in the log and the report, as the same error ends a lockstep flight's process."""
+        self.get_logger().error("the realtime loop failed:\n" + "".join(traceback.format_exception(error)))
+        self.finish("failed", f"the realtime loop failed at t = {self.k * self.h_ns * 1e-9:.3f} s: {error!r}")
+
     def check(self) -> None:
         """Watchdog: a clash with another plant, late or silent inputs."""
         if not self.running:
@@ -693,8 +700,14 @@ class PlantNode(ParamNode):
             if not self.running:
                 return
             self.running = False
+        if self.pace_timer is not None:  # ended before its clock started (a signal, a clash)
+            self.pace_timer.cancel()
+            self.pace_timer = None
         if self.pacer is not None:
             self.pacer.stop()
+            # its last tick counted before the figures are (a no-op in its own thread); bounded, for a
+            # caller holding the lock that the loop's step waits for
+            self.pacer.join(timeout=min(1.0, max(0.05, 2e-9 * self.pacer.period_ns)))
         report = {"status": status, "steps": self.k, "t_s": self.k * self.h_ns * 1e-9,
                   "planned_steps": self.n_steps, "reason": reason, "elevator_saturated_steps": self.saturated,
                   **self.inputs.report()}

@@ -71,12 +71,17 @@ def configure_thread(priority: int, cpu: int) -> str:
 
 class Pacer:
     """Calls ``step(i)`` for tick ``i`` = 1, 2, ... at ``anchor + i * period_ns`` (the anchor: when
-    :meth:`start` is called) until ``step`` returns False or :meth:`stop`."""
+    :meth:`go` is called) until ``step`` returns False or :meth:`stop`. An exception in ``step``
+    ends the loop and is handed to ``on_error`` (in the loop's thread), so that the caller can end
+    what it was running instead of waiting for ticks that no longer come."""
 
     def __init__(self, period_ns: int, step: Callable[[int], bool], *, priority: int = 0, cpu: int = -1,
-                 name: str = "pacer"):
+                 name: str = "pacer", on_error: Callable[[BaseException], None] | None = None):
         self.period_ns = int(period_ns)
         self.step = step
+        self.on_error = on_error
+        self.error: BaseException | None = None
+        self._anchor = 0  # set by go()
         self.priority, self.cpu, self.name = priority, cpu, name
         self.lateness_ns = array("q")  # each tick's, in ns
         self.ticks = 0  # ticks taken
@@ -121,6 +126,9 @@ class Pacer:
         self.scheduling = configure_thread(self.priority, self.cpu)
         self._configured.set()
         self._go.wait()
+        if self._stop.is_set():  # stopped before go(): no tick
+            self.done.set()
+            return
         switch = sys.getswitchinterval()
         sys.setswitchinterval(min(switch, SWITCH_INTERVAL_S))
         try:
@@ -142,7 +150,15 @@ class Pacer:
                 self.first_ns = self.first_ns or now
                 self.last_ns = now
                 self.ticks = i
-                if not self.step(i):
+                try:
+                    more = self.step(i)
+                except Exception as e:  # the loop cannot go on: say so to whoever waits for it
+                    self.error = e
+                    if self.on_error is None:
+                        raise
+                    self.on_error(e)
+                    return
+                if not more:
                     return
         finally:
             sys.setswitchinterval(switch)
@@ -156,7 +172,9 @@ class Pacer:
 
     def lateness_us(self) -> dict:
         """Tick lateness: p50, p99 and max in microseconds (None before a tick)."""
-        return percentiles_us(np.frombuffer(self.lateness_ns, dtype=np.int64))
+        # a copy (one slice, under the GIL): a view of the array would make the loop's next append,
+        # in its own thread, fail with "cannot resize an array that is exporting buffers"
+        return percentiles_us(np.frombuffer(self.lateness_ns[:], dtype=np.int64))
 
 
 def percentiles_us(ns: np.ndarray) -> dict:

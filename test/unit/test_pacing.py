@@ -24,10 +24,9 @@ def fly(ticks: int, slow_at: int | None = None, slow_periods: int = 5):
         return i < ticks
 
     pacer = Pacer(PERIOD_NS, step, priority=0, cpu=-1)
-    t0 = time.monotonic_ns()
     pacer.start()
     assert pacer.done.wait(10.0)
-    return pacer, seen, np.array(at) - t0
+    return pacer, seen, np.array(at) - pacer._anchor  # from the grid's own origin
 
 
 def test_ticks_come_in_order_on_the_grid_and_the_loop_says_how_late():
@@ -68,3 +67,39 @@ def test_percentiles_in_microseconds():
     ns = np.array([1000, 2000, 3000, 4000, 100000])
     assert percentiles_us(ns) == {"p50": 3.0, "p99": round(np.percentile(ns, 99) / 1e3, 1), "max": 100.0}
     assert percentiles_us(np.empty(0)) == {"p50": None, "p99": None, "max": None}
+
+
+def test_stopped_before_go_the_loop_ends_without_a_tick_or_an_error():
+    """A flight ended while state 0 still waits for its readers (a signal, a clash): stop() before go()."""
+    pacer = Pacer(PERIOD_NS, lambda i: pytest.fail("no tick after stop()"), priority=0, cpu=-1)
+    pacer.prepare()
+    pacer.stop()
+    assert pacer.done.wait(5.0)
+    pacer.join(5.0)
+    assert pacer.ticks == 0 and pacer.error is None and pacer.lateness_us()["max"] is None
+
+
+def test_a_step_that_raises_ends_the_loop_and_is_handed_over():
+    """The plant ends its flight 'failed' from on_error instead of waiting for ticks that never come."""
+    handed = []
+
+    def step(i: int) -> bool:
+        if i == 3:
+            raise FloatingPointError("a step that cannot be flown")
+        return True
+
+    pacer = Pacer(PERIOD_NS, step, priority=0, cpu=-1, on_error=handed.append)
+    pacer.start()
+    assert pacer.done.wait(10.0)
+    assert pacer.ticks == 3 and [str(e) for e in handed] == ["a step that cannot be flown"]
+    assert pacer.error is handed[0]
+
+
+def test_the_figures_can_be_read_while_the_loop_appends():
+    """Another thread (the executor's, ending a flight) reads the lateness while the loop ticks:
+    a view of the array would make the loop's next append raise BufferError."""
+    pacer = Pacer(200_000, lambda i: i < 500, priority=0, cpu=-1)
+    pacer.start()
+    while not pacer.done.is_set():
+        pacer.lateness_us()
+    assert pacer.error is None and pacer.ticks == 500 and len(pacer.lateness_ns) == 500
