@@ -108,6 +108,20 @@ class Client:
         names = [(ns.rstrip("/") + "/" + n) for n, ns in self.node.get_node_names_and_namespaces()]
         return sorted(n for n in set(names) if hidden or not n.rsplit("/", 1)[-1].startswith("_"))
 
+    def discover(self, timeout_s: float, hidden: bool = False, settle_s: float = 0.5) -> list[str]:
+        """The graph's nodes once discovery has settled: the list has not grown for ``settle_s``
+        (a fresh process knows no node at first; ``ros2 param list`` without a daemon waits too),
+        within ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        names = self.nodes(hidden)
+        grown = time.monotonic()
+        while time.monotonic() - grown < settle_s and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+            now = self.nodes(hidden)
+            if len(now) > len(names):
+                names, grown = now, time.monotonic()
+        return names
+
     def wait_for_node(self, name: str, timeout_s: float, hidden: bool = False) -> None:
         """Discovery takes a moment: ``name`` among the graph's nodes within ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
@@ -154,7 +168,8 @@ def value_of(pv):
 
 
 def do_list(c: Client, args) -> int:
-    names = c.nodes(args.include_hidden_nodes)
+    hidden = args.include_hidden_nodes
+    names = c.nodes(hidden) if args.node_name else c.discover(args.timeout, hidden)
     if args.node_name:
         wanted = absolute(args.node_name)
         if wanted not in names:

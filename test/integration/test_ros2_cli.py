@@ -74,6 +74,12 @@ def test_describe_get_list_and_dump_answer_alike(flight):
         ours = hfv_param(flight, *verb)
         assert theirs.returncode == 0 and ours.returncode == 0, (theirs.stderr, ours.stderr)
         assert ours.stdout == theirs.stdout, verb
+    # every node: a fresh process waits for discovery to settle before it lists (it knew no node at first)
+    everyone = hfv_param(flight, "list")
+    assert everyone.returncode == 0, everyone.stderr
+    for node in NODES:
+        assert f"/{node}:\n" in everyone.stdout, everyone.stdout[:2000]
+    assert everyone.stdout == ros2(flight, "param", "list").stdout
     described = hfv_param(flight, "describe", "/controller", "cascade.w_theta").stdout
     assert "Min value: 0.0" in described and "Max value: 1000.0" in described and "[1/s]" in described
     theirs = yaml.safe_load(ros2(flight, "param", "dump", "/controller").stdout)
