@@ -122,12 +122,14 @@ def after_plant(recording: bool):
         if event.returncode != 0:
             raise FlightFailed(f"{event.process_name} exited with status {event.returncode}: the flight did not"
                                " complete (its log above says why)")
-        if recording:
-            return [TimerAction(period=RECORDER_GRACE_S, actions=[
-                EmitEvent(event=Shutdown(reason=f"the recorder did not close its bag within {RECORDER_GRACE_S:g} s"
-                                                " of the flight's end"))])]
+        if recording:  # a failure, not a shutdown, if the bag is not closed by then: ros2 launch exits 1
+            return [TimerAction(period=RECORDER_GRACE_S, actions=[OpaqueFunction(function=recorder_late)])]
         return [EmitEvent(event=Shutdown(reason="the plant finished the flight"))]
     return handle
+
+
+def recorder_late(context):
+    raise FlightFailed(f"the recorder did not close its bag within {RECORDER_GRACE_S:g} s of the flight's end")
 
 
 def after_recorder(event, context):
