@@ -195,7 +195,10 @@ def _result(p: Mapping[str, Any], c: Collector) -> RosRun:
     plant = build_plant(p)
     n = c.n
     t = np.arange(n) * c.h_ns * 1e-9
-    dhat = c.dhat if LAWS[p["law"]].observer else np.zeros((n, 3))
+    retunes = applied_changes(c.applied)
+    switched_to = {ch["new"] for ch in retunes if ch["parameter"] == "law"}
+    # zeros for a flight no law with an observer flew (no estimate came); a switch to one keeps its estimate
+    dhat = c.dhat if any(LAWS[law].observer for law in {p["law"], *switched_to} if law in LAWS) else np.zeros((n, 3))
     r = reference_from_params(p)
     u_applied = np.full(n, np.nan)  # flown over [t_k, t_k+1]: reported with the outputs at t_k+1
     u_applied[:-1] = c.y[1:, APPLIED]
@@ -204,7 +207,7 @@ def _result(p: Mapping[str, Any], c: Collector) -> RosRun:
               c.y[:, MEASURED], r, u_applied=u_applied, x_meas=c.x)
     run.loop_wall_s = getattr(c, "loop_wall_s", float("nan"))  # stepping only, without start-up
     run.report = c.done
-    run.retunes = applied_changes(c.applied)
+    run.retunes = retunes
     run.missing_commands = int(np.isnan(c.u).sum())
     if run.missing_commands:
         # the runner's record, not the plant's flight: a realtime plant can have flown a command that

@@ -72,22 +72,42 @@ def withhold(res: dict, status: str, reason: str) -> None:
     withhold_numbers(res)
 
 
+def laws_flown(run) -> list[str]:
+    """The run's start law, then each one the controller was switched to in flight."""
+    laws = [run.params["law"]]
+    for r in getattr(run, "retunes", None) or ():
+        if r["parameter"] == "law" and r["node"].endswith("/controller") and r["new"] != laws[-1]:
+            laws.append(r["new"])
+    return laws
+
+
 def run_series(run) -> dict:
     """The sheet's series (:func:`hfv_control.io.plot.figure`) of a run: the observer's estimate
-    only for a law with an observer, the adaptation only for one that adapts."""
-    spec = LAWS[run.params["law"]]
+    only if a law it flew has an observer, the adaptation only if one adapts."""
+    specs = [LAWS[law] for law in laws_flown(run) if law in LAWS]
     series = {"t": run.t, "x": run.x, "u": run.u, "d": run.d, "y": run.y}
-    if spec.observer:
+    if any(s.observer for s in specs):
         series["dhat"] = run.dhat
-    if spec.adaptive:
+    if any(s.adaptive for s in specs):
         series["theta1"], series["theta2"] = run.theta1, run.theta2
     return series
 
 
-def write_plot(path: str, run) -> None:
+def write_plot(path: str, run):
+    """The flight sheet of ``run``, titled by every law it flew and its retunes marked, as
+    ``hfv-score --plot`` draws a bag's; returns the Figure."""
     from hfv_control.io.plot import figure
+    from hfv_control.tools.score import retune_marks
     p = run.params
-    figure(run_series(run), run.r, f"{p['scenario']} / {p['law']} / seed {p['seed']}", path)
+    held: dict[tuple[str, str], Any] = {}  # each node's value of each parameter, for the old one
+    changes = []
+    for r in getattr(run, "retunes", None) or ():
+        key = (r["node"], r["parameter"])
+        changes.append({**r, "old": held.get(key, p.get(r["parameter"]))})
+        held[key] = r["new"]
+    laws = " -> ".join(laws_flown(run))
+    return figure(run_series(run), run.r, f"{p['scenario']} / {laws} / seed {p['seed']}", path,
+                  marks=retune_marks(changes))
 
 
 def write_csv(path: str, run) -> None:

@@ -16,7 +16,7 @@ from hfv_control.io.plot import Mark, figure
 from hfv_control.sim.offline import simulate
 from hfv_control.sim.scenarios import run_parameters
 from hfv_control.tools import score
-from hfv_control.tools.sim import run_series
+from hfv_control.tools.sim import run_series, write_plot
 
 REFERENCE_BAG = Path(__file__).resolve().parents[2] / "bags" / "reference" / "paper_harsh-hybrid-2s"
 #: A unit in parentheses closes every y label.
@@ -100,3 +100,25 @@ def test_a_bag_sheet_marks_its_retunes_once_a_change_and_shows_the_adaptation_of
     assert "Theta2 (dimensionless)" in axes and "d2, dhat2, q's acceleration (rad/s^2)" in axes
     monkeypatch.setattr(score, "read_bag", lambda path: dataclasses.replace(f, info={**f.info, "law": "nominal"}))
     assert not any(label.startswith("Theta") for label in by_label(score.plot_bag(REFERENCE_BAG, tmp_path / "n.png")))
+
+
+def test_a_live_run_sheet_is_titled_by_the_laws_it_flew_and_marks_its_retunes(tmp_path):
+    """hfv-sim --ros --plot: the retunes the nodes announced (hfv/applied: no old value, each node
+    its own) are marked as hfv-score marks a bag's, the old value the one before; a run started
+    nominal and switched to hybrid is titled so and gets the estimate and the adaptation."""
+    run = simulate(run_parameters("paper_harsh", law="nominal", sets={"duration_s": 2.0}))
+    run.retunes = [{"t_s": 0.5, "node": "/controller", "parameter": "cascade.w_theta", "new": 3.0},
+                   {"t_s": 1.0, "node": "/controller", "parameter": "law", "new": "hybrid"},
+                   {"t_s": 1.0, "node": "/observer", "parameter": "law", "new": "hybrid"},
+                   {"t_s": 1.5, "node": "/controller", "parameter": "cascade.w_theta", "new": 4.0}]
+    fig = write_plot(str(tmp_path / "sheet.png"), run)
+    assert (tmp_path / "sheet.png").read_bytes()[:4] == b"\x89PNG"
+    assert fig.legends[0].get_title().get_text() == "paper_harsh / nominal -> hybrid / seed 0"
+    assert [t.get_text() for t in fig.legends[1].get_texts()] == [
+        "1: t = 0.500 s, retune: cascade.w_theta 2.0 -> 3.0 (controller)",
+        "2: t = 1.000 s, law switch: law nominal -> hybrid (controller, observer)",
+        "3: t = 1.500 s, retune: cascade.w_theta 3.0 -> 4.0 (controller)"]
+    axes = by_label(fig)
+    assert "Theta2 (dimensionless)" in axes and "d2, dhat2, q's acceleration (rad/s^2)" in axes
+    run.retunes = []
+    assert not any(label.startswith("Theta") for label in by_label(write_plot(str(tmp_path / "n.png"), run)))
