@@ -26,7 +26,8 @@ environment.configure()
 #: The user's ROS_DOMAIN_ID, if any: not one this session set for itself (pytest-xdist's workers
 #: inherit the controller's environment, HFV_TEST_DOMAIN says it was the session's)
 _USER_DOMAIN = None if os.environ.get("HFV_TEST_DOMAIN") else (os.environ.get("ROS_DOMAIN_ID") or None)
-#: pytest-xdist's workers (make test) share the domains out: worker i of n takes its own slice of 1..100
+#: pytest-xdist's workers (pytest -n N, where it is installed) share the domains out: worker i of n
+#: takes its own slice of 1..100
 _WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
 _SLICE = range(1 + _WORKER * (100 // _WORKERS), 1 + (_WORKER + 1) * (100 // _WORKERS))
@@ -121,6 +122,8 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.subprocess)
         if getattr(item, "originalname", None) in SLOW:
             item.add_marker(pytest.mark.slow)
+    # the realtime flights last, one after another, once the others' processes are gone
+    items[:] = [i for i in items if "realtime" not in i.keywords] + [i for i in items if "realtime" in i.keywords]
     if config.getoption("--run-soak"):
         return
     skip = pytest.mark.skip(reason="soak test: run with --run-soak (make soak)")

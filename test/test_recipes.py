@@ -170,14 +170,16 @@ def test_the_realtime_tuning_session_runs_as_written(tmp_path, ros_domain):
     out = r.stdout + r.stderr
     assert "Set parameter successful" in out, out[-3000:]
     assert re.search(r"retuned at t = [\d.]+ s: /controller cascade.w_theta 2.0 -> 3.0", out), out[-3000:]
-    # hfv-sim printed the flight, or said it was not a realtime one (a machine too busy for 2 kHz of wall time)
+    # hfv-sim printed the flight, or said it was not a realtime one (a machine too busy for 500 steps a
+    # second of wall time: 1 kHz at speed 0.5); hfv-score, the last command, exits 1 for such a bag
     assert "scenario paper_harsh, law hybrid" in out or "realtime_missed" in out, out[-3000:]
+    assert r.returncode == (1 if "realtime_missed" in out else 0), out[-3000:]
 
 
 def test_the_replay_recipe_runs_as_written_and_the_estimate_is_the_recorded_one(tmp_path, ros_domain):
     r = run_recipe(recipe("A worked example (tested as written"), tmp_path, timeout=240)
     m = re.search(r"max \|dhat - recorded\|: (\S+)", r.stdout)
-    assert m is not None, r.stdout[-2000:] + r.stderr[-2000:]
+    assert m is not None and r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert float(m.group(1)) <= 1e-9  # the observer's own arithmetic on the same inputs
 
 
