@@ -90,6 +90,12 @@ class Recorder(ParamNode):
     #: Asked to stop, how long the recorder still takes what has arrived (the end-of-flight report
     #: that came as the launch was stopping it) before closing the bag (hfv_ros.spin.drain).
     DRAIN_S = 1.0
+    #: At the plant's end report, how long (wall) the answers to its last state may still come:
+    #: the plant has them (it ends a lockstep flight once they are in), but each comes to the
+    #: recorder from its own writer, and the report can overtake the controller's last command.
+    LAST_ANSWERS_S = 1.0
+    #: The loop topics that answer a state, each stamped with the state's time.
+    ANSWERS = (T.ELEVATOR_CMD, T.DISTURBANCE, T.ESTIMATE, T.ADAPTATION_TOPIC)
 
     def __init__(self, *, bag_dir: str | None = None, storage: str | None = None, **kwargs):
         super().__init__(self.NODE_NAME, SPECS, **kwargs)
@@ -129,6 +135,8 @@ class Recorder(ParamNode):
         self.opened = time.monotonic()
         self.said_waiting = False
         self.flight_ns = 0
+        self.latest_ns: dict[str, int] = {}  # each loop topic's latest stamp in this flight
+        self.ending: tuple[Any, float] | None = None  # the end report, and until when to wait for the last answers
         self.topics_added = False
         self.get_logger().info(f"recording to {self.bag_dir}")
 
@@ -152,7 +160,10 @@ class Recorder(ParamNode):
                 self.new_bag()
             assert self.writer is not None  # new_bag() opened one
             self.flight_ns = max(self.flight_ns, ns)
+            self.latest_ns[topic.name] = max(self.latest_ns.get(topic.name, -1), ns)
             self.writer.write(topic, ns, data)
+            if self.ending is not None:
+                self.end_when_answered()
         return record
 
     def _event_callback(self, topic):
@@ -173,6 +184,33 @@ class Recorder(ParamNode):
         except ValueError:
             report = {}
         self.get_logger().info(f"the plant reports the flight {report.get('status', 'done')}")
+        if report.get("status") != "completed":  # ended early: what did not come is not coming
+            self.end_flight(report)
+            return
+        self.ending = (report, time.monotonic() + self.LAST_ANSWERS_S)
+        self.end_timer = wall_timer(self, 0.01, self.end_when_answered)
+        self.end_when_answered()
+
+    def unanswered(self) -> list[str]:
+        """The answer topics heard in this flight whose answer to its last state has not come."""
+        return [t.name for t in self.ANSWERS if -1 < self.latest_ns.get(t.name, -1) < self.flight_ns]
+
+    def end_when_answered(self) -> None:
+        """Close the bag once every answer to the last state is in it, or the wait is over."""
+        if self.ending is None:
+            return
+        report, until = self.ending
+        late = self.unanswered()
+        if late and time.monotonic() < until:
+            return
+        self.ending = None
+        self.end_timer.cancel()
+        if late:
+            self.get_logger().warning(f"closing the bag without the answer to the last state on {', '.join(late)}"
+                                      f" ({self.LAST_ANSWERS_S:g} s after the plant's end report)")
+        self.end_flight(report)
+
+    def end_flight(self, report) -> None:
         self.close()
         if self.p["recorder.after_flight"] == "next":
             self.awaiting_next = True
