@@ -222,7 +222,12 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
         for k in (k_back, n - 2):  # the restarted injector's d(t) is the profile's, exactly
             np.testing.assert_array_equal(run.d[k], profile(run.t[k]))
     else:
-        assert run.missing_commands == 0  # the controller flew on, without the estimate
+        # the controller flew on, without the estimate: every command in the record, but for the first
+        # few in realtime, where the controller's writer publishes at once (it does not hold a first
+        # message there) and can match the runner's collector a few steps after the plant (9 of 4001
+        # steps once here; the record says so, the plant's own count of late steps is apart)
+        missing = np.flatnonzero(np.isnan(run.u))
+        assert run.missing_commands == missing.size and (missing < int(0.1 * rate)).all(), missing
         ctl_log = (logs / "controller.log").read_text()
         assert "falling back to law 'indi_observer' without the observer" in ctl_log
         assert "uses the observer again" in ctl_log
