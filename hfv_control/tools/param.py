@@ -108,14 +108,15 @@ class Client:
         names = [(ns.rstrip("/") + "/" + n) for n, ns in self.node.get_node_names_and_namespaces()]
         return sorted(n for n in set(names) if hidden or not n.rsplit("/", 1)[-1].startswith("_"))
 
-    def discover(self, timeout_s: float, hidden: bool = False, settle_s: float = 0.5) -> list[str]:
-        """The graph's nodes once discovery has settled: the list has not grown for ``settle_s``
-        (a fresh process knows no node at first; ``ros2 param list`` without a daemon waits too),
-        within ``timeout_s``."""
+    def discover(self, timeout_s: float, hidden: bool = False, settle_s: float = 2.0) -> list[str]:
+        """The graph's nodes once discovery has settled: some node is known and the list has not
+        grown for ``settle_s`` (a fresh process knows no node at first, and learns of them one by
+        one, each node's name with its process's discovery data: here 0.9 s apart at times, idle),
+        within ``timeout_s``. ``ros2 param list`` asks its daemon, which has been listening."""
         deadline = time.monotonic() + timeout_s
         names = self.nodes(hidden)
         grown = time.monotonic()
-        while time.monotonic() - grown < settle_s and time.monotonic() < deadline:
+        while (not names or time.monotonic() - grown < settle_s) and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.05)
             now = self.nodes(hidden)
             if len(now) > len(names):

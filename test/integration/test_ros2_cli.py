@@ -79,7 +79,8 @@ def test_describe_get_list_and_dump_answer_alike(flight):
     assert everyone.returncode == 0, everyone.stderr
     for node in NODES:
         assert f"/{node}:\n" in everyone.stdout, everyone.stdout[:2000]
-    assert everyone.stdout == ros2(flight, "param", "list").stdout
+    theirs = ros2(flight, "param", "list").stdout
+    assert everyone.stdout == theirs, (everyone.stdout, theirs)
     described = hfv_param(flight, "describe", "/controller", "cascade.w_theta").stdout
     assert "Min value: 0.0" in described and "Max value: 1000.0" in described and "[1/s]" in described
     theirs = yaml.safe_load(ros2(flight, "param", "dump", "/controller").stdout)
