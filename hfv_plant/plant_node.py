@@ -178,6 +178,7 @@ class RealtimeInputs(_HeldInputs):
         self.heard = {t: time.monotonic() for t in INPUTS}
         self.late = {t: 0 for t in INPUTS}  # steps flown with this input late
         self.late_steps = 0  # steps flown with any input late
+        self.first_late: list[int] = []  # the first few of them (where in the flight lateness starts)
         self.latency_ns = {t: array("q") for t in INPUTS}  # each input's, from its state's sending
         self.held: set[str] = set()
         self._window = (0, 0, 0, time.monotonic())  # steps, late steps, ticks, wall at the last look
@@ -213,6 +214,8 @@ class RealtimeInputs(_HeldInputs):
                 self.late[topic] += 1
                 late = True
         self.late_steps += late
+        if late and len(self.first_late) < 5:
+            self.first_late.append(k)
 
     def watchdog(self) -> None:
         pl = self.plant
@@ -274,8 +277,10 @@ class RealtimeInputs(_HeldInputs):
             "achieved_rate_hz": rate, "tick_lateness_us": lateness, "overruns": pacer.overruns if pacer else 0,
             "late_steps": self.late_steps, "late_steps_pct": late_pct,
             "late_inputs": {_short(t): n for t, n in self.late.items()},
-            "input_latency_us": {_short(t): percentiles_us(np.frombuffer(v, dtype=np.int64))
+            # copies: the executor's thread appends to them as inputs come, and this may run in the loop's
+            "input_latency_us": {_short(t): percentiles_us(np.frombuffer(v[:], dtype=np.int64))
                                  for t, v in self.latency_ns.items()},
+            "first_late_steps": list(self.first_late),
             "scheduling": pacer.scheduling if pacer else "",
             "thresholds": {"min_rate_pct": p["realtime.min_rate_pct"], "max_late_pct": p["realtime.max_late_pct"],
                            "max_overrun_ms": p["realtime.max_overrun_ms"]},

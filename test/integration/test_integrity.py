@@ -360,6 +360,7 @@ def test_realtime_late_inputs_are_warned_reported_and_the_flight_is_not_complete
     assert rt["target_rate_hz"] == 200.0 and rt["achieved_rate_hz"] > 0 and rt["tick_lateness_us"]["max"] >= 0.0
     assert rt["late_inputs"]["disturbance"] > 0.5 * 200  # 12 ms at 5 ms steps: nearly every one is late
     assert rt["late_steps"] >= rt["late_inputs"]["disturbance"] and "flown with a late input" in rep["reason"]
+    assert rt["first_late_steps"] == [0, 1, 2, 3, 4]  # late from the first step: 12 ms is more than a period
     st = status["st"]
     assert st.level[0] == 2, st  # late in more than 10 % of the steps: ERROR
     assert "flown with a late input" in st.message, st.message
