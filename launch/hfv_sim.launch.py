@@ -106,25 +106,29 @@ def flight(context, *args, **kwargs):
     others = [Node(executable=name, name=name, parameters=[*files, given], **common) for name in NODES]
     recorder = (Node(executable="recorder", name="recorder",
                      parameters=[*files, given, {"recorder.bag_dir": bag}], **common) if bag else None)
-    handlers = [RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=after_plant(recorder is not None)))]
+    exited: dict[str, int] = {}  # the plant's and the recorder's exit statuses, as they come
+    handlers = [RegisterEventHandler(OnProcessExit(target_action=plant,
+                                                   on_exit=after_plant(recorder is not None, exited)))]
     handlers += [RegisterEventHandler(OnProcessExit(target_action=n, on_exit=on_error)) for n in others]
     if recorder is not None:
-        handlers.append(RegisterEventHandler(OnProcessExit(target_action=recorder, on_exit=after_recorder)))
+        handlers.append(RegisterEventHandler(OnProcessExit(target_action=recorder, on_exit=after_recorder(exited))))
     return [plant, *others, *([recorder] if recorder is not None else []), *handlers]
 
 
-def after_plant(recording: bool):
+def after_plant(recording: bool, exited: dict[str, int]):
     """The plant's exit ends the launch: a failed flight at once, and as a failure; a completed
-    one once the recorder has closed its bag (the recorder's own exit ends it then)."""
+    one once the recorder has closed its bag (at once if it already has)."""
     def handle(event, context):
+        exited["plant"] = event.returncode
         if context.is_shutdown:  # stopped (Ctrl-C): nothing to wait for
             return None
         if event.returncode != 0:
             raise FlightFailed(f"{event.process_name} exited with status {event.returncode}: the flight did not"
                                " complete (its log above says why)")
-        if recording:  # a failure, not a shutdown, if the bag is not closed by then: ros2 launch exits 1
+        if recording and "recorder" not in exited:  # a failure if the bag is not closed by then: exit 1
             return [TimerAction(period=RECORDER_GRACE_S, actions=[OpaqueFunction(function=recorder_late)])]
-        return [EmitEvent(event=Shutdown(reason="the plant finished the flight"))]
+        return [EmitEvent(event=Shutdown(reason="the plant finished the flight" + (
+            " and its bag is closed" if recording else "")))]
     return handle
 
 
@@ -132,13 +136,21 @@ def recorder_late(context):
     raise FlightFailed(f"the recorder did not close its bag within {RECORDER_GRACE_S:g} s of the flight's end")
 
 
-def after_recorder(event, context):
-    """The recorder exits once it has closed the flight's bag."""
-    if context.is_shutdown:
-        return None
-    if event.returncode != 0:
-        raise FlightFailed(f"{event.process_name} exited with status {event.returncode}")
-    return [EmitEvent(event=Shutdown(reason="the flight is over and its bag closed"))]
+def after_recorder(exited: dict[str, int]):
+    """The recorder exits once it has closed the flight's bag: the launch ends then if the plant
+    has exited, else the plant's exit ends it (a failed flight's bag closes at the plant's end
+    report, which comes before the plant's own exit status: shutting down here would end a
+    failed flight's launch with 0)."""
+    def handle(event, context):
+        exited["recorder"] = event.returncode
+        if context.is_shutdown:
+            return None
+        if event.returncode != 0:
+            raise FlightFailed(f"{event.process_name} exited with status {event.returncode}")
+        if "plant" not in exited:
+            return None
+        return [EmitEvent(event=Shutdown(reason="the flight is over and its bag closed"))]
+    return handle
 
 
 def on_error(event, context):

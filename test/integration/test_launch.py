@@ -85,15 +85,23 @@ def test_a_flight_recorded_with_the_arguments_asked_for_equals_the_offline_core(
     assert "process has died" not in out.stdout and "exit code" not in out.stdout, out.stdout[-3000:]
 
 
-def test_a_flight_that_fails_makes_ros2_launch_exit_1(workspace, ros_domain, tmp_path):
+@pytest.mark.parametrize("recorded", [False, True])
+def test_a_flight_that_fails_makes_ros2_launch_exit_1(workspace, ros_domain, tmp_path, recorded):
     """A realtime flight that misses its thresholds (none is met with a 0 ms overrun allowed)
-    ends realtime_missed: the plant exits 1, and so does ``ros2 launch``, naming it."""
+    ends realtime_missed: the plant exits 1, and so does ``ros2 launch``, naming it; with a bag
+    too, though the recorder, done at the plant's end report, exits 0 before the plant does."""
     need_ros2()
+    from hfv_control.io.bag import score_bag
     strict = tmp_path / "strict.yaml"
     strict.write_text("/**:\n  ros__parameters:\n    realtime.max_overrun_ms: 0.0\n")
-    out = _launch(workspace, ros_domain, "mode:=realtime", "duration_s:=0.5", f"params_file:={strict}")
+    bag = tmp_path / "bag"
+    out = _launch(workspace, ros_domain, "mode:=realtime", "duration_s:=0.5", f"params_file:={strict}",
+                  *([f"bag:={bag}"] if recorded else []))
     assert out.returncode == 1, out.stdout[-3000:]
     assert "realtime_missed" in out.stdout and "plant-1 exited with status 1" in out.stdout, out.stdout[-3000:]
+    if recorded:
+        res = score_bag(bag)
+        assert res["status"] == "realtime_missed" and not res["complete"], res
 
 
 def ctrl_c_trials(workspace, ros_domain, tmp_path, trials: int) -> None:
