@@ -656,7 +656,11 @@ class PlantNode(ParamNode):
         """The realtime loop's step raised (its thread): the flight ends ``failed``, exit 1, with the
         error in the log and the report, as the same error ends a lockstep flight's process."""
         self.get_logger().error("the realtime loop failed:\n" + "".join(traceback.format_exception(error)))
-        self.finish("failed", f"the realtime loop failed at t = {self.k * self.h_ns * 1e-9:.3f} s: {error!r}")
+        reason = f"the realtime loop failed at t = {self.k * self.h_ns * 1e-9:.3f} s: {error!r}"
+        self.finish("failed", reason)
+        if not self.finished.done():  # finish() itself raised after the flight had ended: end the process anyway
+            self.exit_code = 1
+            self.finished.set_result({"status": "failed", "reason": reason})
 
     def check(self) -> None:
         """Watchdog: a clash with another plant, late or silent inputs."""

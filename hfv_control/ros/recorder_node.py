@@ -153,6 +153,8 @@ class Recorder(ParamNode):
     def _loop_callback(self, topic):
         def record(data):
             ns = T.header_stamp_ns(data)
+            if self.ending is not None and ns == 0 and topic is T.STATE:  # the next flight's first state
+                self.end_when_answered(now=True)
             if self.writer is None:
                 if not (self.awaiting_next and ns == 0 and topic is T.STATE):
                     return
@@ -184,27 +186,29 @@ class Recorder(ParamNode):
         except ValueError:
             report = {}
         self.get_logger().info(f"the plant reports the flight {report.get('status', 'done')}")
-        if report.get("status") != "completed":  # ended early: what did not come is not coming
+        if report.get("status") not in ("completed", "realtime_missed"):  # ended early: the rest is not coming
             self.end_flight(report)
             return
-        self.ending = (report, time.monotonic() + self.LAST_ANSWERS_S)
-        self.end_timer = wall_timer(self, 0.01, self.end_when_answered)
+        if self.ending is None:  # a second end report changes nothing
+            self.ending = (report, time.monotonic() + self.LAST_ANSWERS_S)
+            self.end_timer = wall_timer(self, 0.01, self.end_when_answered)
         self.end_when_answered()
 
     def unanswered(self) -> list[str]:
         """The answer topics heard in this flight whose answer to its last state has not come."""
         return [t.name for t in self.ANSWERS if -1 < self.latest_ns.get(t.name, -1) < self.flight_ns]
 
-    def end_when_answered(self) -> None:
-        """Close the bag once every answer to the last state is in it, or the wait is over."""
+    def end_when_answered(self, now: bool = False) -> None:
+        """Close the bag once every answer to the last state is in it, or the wait is over (or
+        ``now``: the next flight has begun)."""
         if self.ending is None:
             return
         report, until = self.ending
         late = self.unanswered()
-        if late and time.monotonic() < until:
+        if late and time.monotonic() < until and not now:
             return
         self.ending = None
-        self.end_timer.cancel()
+        self.destroy_timer(self.end_timer)
         if late:
             self.get_logger().warning(f"closing the bag without the answer to the last state on {', '.join(late)}"
                                       f" ({self.LAST_ANSWERS_S:g} s after the plant's end report)")

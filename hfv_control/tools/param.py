@@ -119,7 +119,7 @@ class Client:
         while (not names or time.monotonic() - grown < settle_s) and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.05)
             now = self.nodes(hidden)
-            if len(now) > len(names):
+            if set(now) != set(names):  # one came (or left)
                 names, grown = now, time.monotonic()
         return names
 
