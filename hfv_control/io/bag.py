@@ -639,10 +639,26 @@ def _retunes(info: Mapping[str, Any], events: Iterable, applied: Iterable, names
     return out
 
 
+def law_switches(retunes: Iterable[Mapping[str, Any]], law: str | None) -> list[Mapping[str, Any]]:
+    """The retunes that switched the law the controller flies (from ``law``, the start law): one
+    each, though the observer announces the same switch."""
+    out: list[Mapping[str, Any]] = []
+    for r in retunes:
+        flying = out[-1]["new"] if out else law
+        if r["parameter"] == "law" and r["node"].endswith("/controller") and r["new"] != flying:
+            out.append(r)
+    return out
+
+
+def laws_flown(retunes: Iterable[Mapping[str, Any]], law: str | None) -> list[str | None]:
+    """The start law, then each one the controller was switched to."""
+    return [law, *(r["new"] for r in law_switches(retunes, law))]
+
+
 def flown_laws(retunes: Iterable[Mapping[str, Any]], law: str | None) -> str | None:
     """What flew when the law was switched mid-flight: ``hybrid -> nominal at 1.011 s`` (None when
     it was not)."""
-    switches = [r for r in retunes if r["parameter"] == "law" and r["node"].endswith("/controller")]
+    switches = law_switches(retunes, law)
     if not switches or law is None:
         return None
     return law + "".join(f" -> {r['new']} at {r['t_s']:.3f} s" for r in switches)

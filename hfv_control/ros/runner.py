@@ -196,9 +196,10 @@ def _result(p: Mapping[str, Any], c: Collector) -> RosRun:
     n = c.n
     t = np.arange(n) * c.h_ns * 1e-9
     retunes = applied_changes(c.applied)
-    switched_to = {ch["new"] for ch in retunes if ch["parameter"] == "law"}
     # zeros for a flight no law with an observer flew (no estimate came); a switch to one keeps its estimate
-    dhat = c.dhat if any(LAWS[law].observer for law in {p["law"], *switched_to} if law in LAWS) else np.zeros((n, 3))
+    from hfv_control.io.bag import laws_flown
+    flown = laws_flown(retunes, p["law"])
+    dhat = c.dhat if any(LAWS[law].observer for law in flown if law in LAWS) else np.zeros((n, 3))
     r = reference_from_params(p)
     u_applied = np.full(n, np.nan)  # flown over [t_k, t_k+1]: reported with the outputs at t_k+1
     u_applied[:-1] = c.y[1:, APPLIED]

@@ -25,20 +25,16 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 from hfv_control.core.laws import LAWS
-from hfv_control.io.bag import BagError, Flight, bags_in, describe_incomplete, read_bag, salvage, score_bag
+from hfv_control.io.bag import (BagError, Flight, bags_in, describe_incomplete, laws_flown, read_bag, salvage,
+                                score_bag)
 from hfv_control.io.report import comparison_table, fmt_num, fmt_ts, render, write_json
 from hfv_control.tools.common import ToolError, ToolParser, console, writes
 
 
 def flown_laws(f: Flight) -> list[str | None]:
     """The laws the flight flew: its start law (None: the run description names none), then each
-    one it was switched to (a retune of ``law``; once, though every node that has the parameter
-    announces it)."""
-    laws = [f.info.get("law")]
-    for ch in f.retunes:
-        if ch["parameter"] == "law" and ch["new"] != laws[-1]:
-            laws.append(ch["new"])
-    return laws
+    one it was switched to."""
+    return laws_flown(f.retunes, f.info.get("law"))
 
 
 def bag_series(f: Flight) -> dict:

@@ -74,11 +74,8 @@ def withhold(res: dict, status: str, reason: str) -> None:
 
 def laws_flown(run) -> list[str]:
     """The run's start law, then each one the controller was switched to in flight."""
-    laws = [run.params["law"]]
-    for r in getattr(run, "retunes", None) or ():
-        if r["parameter"] == "law" and r["node"].endswith("/controller") and r["new"] != laws[-1]:
-            laws.append(r["new"])
-    return laws
+    from hfv_control.io.bag import laws_flown as flown
+    return [str(law) for law in flown(getattr(run, "retunes", None) or (), run.params["law"])]
 
 
 def run_series(run) -> dict:
