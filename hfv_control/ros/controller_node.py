@@ -221,9 +221,9 @@ class ControllerNode(ParamNode):
         if observers and observers <= self.book.names():
             return True
         silent = sorted(observers - self.book.names())
-        if not silent:
-            pass
-        elif self.silent_since is None:
+        if not silent:  # no observer publishes the estimate yet
+            return False
+        if self.silent_since is None:
             self.silent_since = time.monotonic()
         elif not self.told_silent and time.monotonic() - self.silent_since > SILENT_WARN_S:
             self.told_silent = True
