@@ -18,8 +18,8 @@ def parts(tier):
 
 
 def check(path, name):
-    held, indent = docs.current(path.read_text(encoding="utf-8"), name)
-    assert held == docs.block(name, indent)
+    for held, indent in docs.current(path.read_text(encoding="utf-8"), name):  # every copy the file holds
+        assert held == docs.block(name, indent)
 
 
 @pytest.mark.parametrize("path, name", parts("fast"))
@@ -64,3 +64,21 @@ def test_check_names_a_stale_part_and_write_regenerates_it_in_place(tmp_path, ca
 def test_a_marker_naming_no_part_is_refused():
     with pytest.raises(ValueError, match="'design-seed', which is not a part"):
         docs.names_in(docs.begin("design-seed"))
+
+
+def test_a_part_held_twice_is_checked_and_written_at_each_place_and_nowhere_else(tmp_path):
+    """Each copy of a part is its own span: both are checked and rewritten, and the same text
+    outside the markers (a quotation of the old table) is left as it is."""
+    doc = tmp_path / "doc.md"
+    stale_part = f"{docs.begin('design-derivatives')}\n\nstale\n\n{docs.end('design-derivatives')}"
+    whole = docs.block("design-derivatives")
+    doc.write_text(f"{whole}\n\n{stale_part}\n\nquoted: stale\n")
+    assert docs.stale(doc) == ["design-derivatives"]
+    assert docs.update(doc)
+    assert doc.read_text() == f"{whole}\n\n{whole}\n\nquoted: stale\n"
+    assert docs.stale(doc) == []
+
+
+def test_a_part_in_no_tier_is_refused():
+    with pytest.raises(ValueError, match="tier 'slwo'"):
+        docs.Part(lambda: "", "slwo")

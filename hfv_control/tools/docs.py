@@ -24,7 +24,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, NamedTuple, Sequence
 
 from hfv_plant.disturbance import DISTURBANCE_SPECS
 from hfv_plant.model import AERO_SPECS, VEHICLE_SPECS
@@ -93,6 +93,14 @@ class Part:
     generate: Callable[[], str]
     tier: str = "fast"
 
+    def __post_init__(self) -> None:
+        if self.tier not in TIERS:  # a part in no tier would be checked by no test
+            raise ValueError(f"tier {self.tier!r}: not one of {', '.join(TIERS)}")
+
+
+#: The tests' tiers a part can be in (test/test_docs_tables.py).
+TIERS = ("fast", "slow", "soak")
+
 
 PARTS = {
     "parameter-table": Part(parameter_table),
@@ -129,15 +137,34 @@ def files() -> list[Path]:
     return [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
-def names_in(text: str) -> list[str]:
-    """The parts ``text`` holds, each once, in order (each with its end marker after it, or ValueError)."""
-    names = list(dict.fromkeys(_BEGIN.findall(text)))
-    for name in names:
+class Span(NamedTuple):
+    """Where ``text`` holds a part: its markers' span and the indentation of its line."""
+
+    name: str
+    start: int
+    stop: int
+    indent: str
+
+
+def spans(text: str) -> list[Span]:
+    """Every part ``text`` holds, in order, a name as often as it is held (each with its end marker
+    after it, or ValueError)."""
+    out = []
+    for m in _BEGIN.finditer(text):
+        name = m.group(1)
         if name not in PARTS:
             raise ValueError(f"a marker names {name!r}, which is not a part: {', '.join(PARTS)}")
-        if text.find(end(name), text.index(begin(name))) < 0:
+        stop = text.find(end(name), m.start())
+        if stop < 0:
             raise ValueError(f"part {name!r} has no end marker {end(name)!r}")
-    return names
+        line = text[text.rfind("\n", 0, m.start()) + 1:m.start()]
+        out.append(Span(name, m.start(), stop + len(end(name)), "" if line.strip() else line))
+    return out
+
+
+def names_in(text: str) -> list[str]:
+    """The parts ``text`` holds, each once, in order."""
+    return list(dict.fromkeys(s.name for s in spans(text)))
 
 
 @functools.lru_cache(maxsize=None)
@@ -153,11 +180,10 @@ def block(name: str, indent: str = "") -> str:
     return f"{begin(name)}\n\n{body}\n\n{indent}{end(name)}"
 
 
-def current(text: str, name: str) -> tuple[str, str]:
-    """The part ``name`` as ``text`` holds it now, markers included, and the indentation of its line."""
-    start = text.index(begin(name))
-    indent = text[text.rfind("\n", 0, start) + 1:start]
-    return text[start:text.index(end(name), start) + len(end(name))], indent if not indent.strip() else ""
+def current(text: str, name: str) -> list[tuple[str, str]]:
+    """Each copy of the part ``name`` as ``text`` holds it now, markers included, with the
+    indentation of its line."""
+    return [(text[s.start:s.stop], s.indent) for s in spans(text) if s.name == name]
 
 
 Log = Callable[[str], None]
@@ -175,10 +201,9 @@ def update(path: str | Path, only: Iterable[str] | None = None, log: Log | None 
     """Regenerate the parts of the file ``path`` (those in ``only``) in place; True if it changed."""
     path = Path(path)
     text = new = path.read_text(encoding="utf-8")
-    for name in names_in(text):
-        if only is None or name in only:
-            held, indent = current(new, name)
-            new = new.replace(held, _generated(name, indent, log))
+    for s in reversed(spans(text)):  # from the end, so that the earlier spans stay where they are
+        if only is None or s.name in only:
+            new = new[:s.start] + _generated(s.name, s.indent, log) + new[s.stop:]
     if new != text:
         path.write_text(new, encoding="utf-8")
     return new != text
@@ -188,12 +213,10 @@ def stale(path: str | Path, only: Iterable[str] | None = None, log: Log | None =
     """The parts of the file ``path`` (those in ``only``) that differ from what is generated now."""
     text = Path(path).read_text(encoding="utf-8")
     out = []
-    for name in names_in(text):
-        if only is None or name in only:
-            held, indent = current(text, name)
-            if held != _generated(name, indent, log):
-                out.append(name)
-    return out
+    for s in spans(text):
+        if (only is None or s.name in only) and text[s.start:s.stop] != _generated(s.name, s.indent, log):
+            out.append(s.name)
+    return list(dict.fromkeys(out))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -222,7 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the paper's box is not frozen-stable by design (docs/analysis.md): every adaptive flight would say so
         warnings.simplefilter("ignore", ProjectionWarning)
         if not on_files:
-            for name in args.args or PARTS:
+            for name in args.args or sorted(only or ()) or PARTS:
                 print(content(name))
             return 0
         if args.write:
