@@ -108,20 +108,15 @@ class Client:
         names = [(ns.rstrip("/") + "/" + n) for n, ns in self.node.get_node_names_and_namespaces()]
         return sorted(n for n in set(names) if hidden or not n.rsplit("/", 1)[-1].startswith("_"))
 
-    def discover(self, timeout_s: float, hidden: bool = False, settle_s: float = 2.0) -> list[str]:
-        """The graph's nodes once discovery has settled: some node is known and the list has not
-        grown for ``settle_s`` (a fresh process knows no node at first, and learns of them one by
-        one, each node's name with its process's discovery data: here 0.9 s apart at times, idle),
-        within ``timeout_s``. ``ros2 param list`` asks its daemon, which has been listening."""
+    def discover(self, timeout_s: float, hidden: bool = False) -> list[str]:
+        """The graph's nodes heard within ``timeout_s``: a fresh process learns of them one by one,
+        each with its process's discovery data (five nodes over 1.9 s here when idle, gaps of more
+        than 2 s under load), so it listens the whole time rather than guess when discovery is
+        over. ``ros2 param list`` asks its daemon, which has been listening all along."""
         deadline = time.monotonic() + timeout_s
-        names = self.nodes(hidden)
-        grown = time.monotonic()
-        while (not names or time.monotonic() - grown < settle_s) and time.monotonic() < deadline:
+        while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.05)
-            now = self.nodes(hidden)
-            if set(now) != set(names):  # one came (or left)
-                names, grown = now, time.monotonic()
-        return names
+        return self.nodes(hidden)
 
     def wait_for_node(self, name: str, timeout_s: float, hidden: bool = False) -> None:
         """Discovery takes a moment: ``name`` among the graph's nodes within ``timeout_s``."""
