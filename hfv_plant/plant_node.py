@@ -723,6 +723,11 @@ class PlantNode(ParamNode):
         if status == "completed" and "realtime" in report and not report["realtime"]["met"]:
             status = report["status"] = "realtime_missed"
             reason = report["reason"] = "not a realtime flight: " + "; ".join(report["realtime"]["missed"])
+        elif status == "diverged" and "realtime" in report and not report["realtime"]["met"]:
+            # late inputs are a delay the law never had: the departure may be the machine's
+            reason = report["reason"] = (f"{reason}, in a flight that was not realtime up to there ("
+                                         + "; ".join(report["realtime"]["missed"]) + "): the departure may be the"
+                                         " machine's, not the law's (lockstep, or a lower realtime.speed, tells)")
         self.exit_code = 0 if status in ("completed", "interrupted") else 1  # a stop asked for is no failure
         if status == "conflict":
             self.get_logger().error(reason)

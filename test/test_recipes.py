@@ -170,8 +170,8 @@ def test_the_realtime_tuning_session_runs_as_written(tmp_path, ros_domain):
     out = r.stdout + r.stderr
     assert "Set parameter successful" in out, out[-3000:]
     assert re.search(r"retuned at t = [\d.]+ s: /controller cascade.w_theta 2.0 -> 3.0", out), out[-3000:]
-    # hfv-sim printed the flight, or said it was not a realtime one (a machine too busy for 500 steps a
-    # second of wall time: 1 kHz at speed 0.5); hfv-score, the last command, exits 1 for such a bag
+    # hfv-sim printed the flight, or said it was not a realtime one (a machine too busy for 100 steps a
+    # second of wall time: 1 kHz at speed 0.1); hfv-score, the last command, exits 1 for such a bag
     assert "scenario paper_harsh, law hybrid" in out or "realtime_missed" in out, out[-3000:]
     assert r.returncode == (1 if "realtime_missed" in out else 0), out[-3000:]
 

@@ -6,6 +6,7 @@ on without waiting, integrated with the inputs it held, and reported its rate.
 from __future__ import annotations
 
 import functools
+import re
 
 import numpy as np
 import pytest
@@ -87,6 +88,23 @@ def test_realtime_holds_late_inputs_and_reports_its_rate(ros_domain):
     print(f"realtime: achieved {values['achieved_rate_hz']} Hz of {values['target_rate_hz']} Hz;"
           f" late disturbances {values.get('late_disturbance')}, late commands {values.get('late_elevator_cmd', 0)}")
 
+
+
+def test_a_departure_in_a_flight_that_was_not_realtime_says_so(ros_domain):
+    """hybrid at 50 Hz departs in lockstep too (at 0.16 s, test_cli's diverging run); here every
+    disturbance comes 45 ms after its state (more than two 20 ms periods), so every step flies a late
+    input, and the plant's reason says that the departure may be the machine's."""
+    p = harsh(1.0, **{"mode": "realtime", "control_rate_hz": 50.0})
+    with pytest.raises(runner.RunError) as e:
+        runner.run_in_process(p, timeout_s=60,
+                              replace={"disturbance_injector": functools.partial(LateInjector, delay_s=0.045)})
+    msg = str(e.value)
+    m = re.search(r"diverged: theta departed at t = ([\d.]+) s: .* in a flight that was not realtime up to there"
+                  r" \((\d+) of (\d+) steps \([\d.]+ %\) flown with a late input, more than 0.1 %\): the"
+                  r" departure may be the machine's, not the law's", msg)
+    assert m is not None, msg
+    late, steps = int(m.group(2)), int(m.group(3))
+    assert abs(float(m.group(1)) - 0.16) <= 0.1 and steps >= 5 and late >= steps - 3, msg
 
 class Retuner(Node):
     """Sets ``cascade.w_theta`` 2 -> 3 on the controller when it hears the state of ``at_ns``, as a
