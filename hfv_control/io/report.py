@@ -53,14 +53,14 @@ def render(head: Sequence[str], rows: Sequence[Sequence[str]], *, left: int | It
     return "\n".join([line(head), "  ".join("-" * w for w in widths)] + [line(r) for r in rows])
 
 
-def fmt_ts(m: Mapping) -> str:
+def fmt_ts(m: Mapping, places: int = 2, unit: str = " s") -> str:
     """A channel's settling cell from its metrics (a ChannelMetrics dict): diverged, not
-    settled, the time, or '-' for a channel with no step."""
+    settled, the time (``places`` decimals, then ``unit``), or '-' for a channel with no step."""
     if diverged(m):
         return "diverged"
     if m["settled"] is None:
         return "-"
-    return f"{m['ts_s']:.2f} s" if m["settled"] else "not settled"
+    return f"{m['ts_s']:.{places}f}{unit}" if m["settled"] else "not settled"
 
 
 def fmt_num(v, spec: str) -> str:

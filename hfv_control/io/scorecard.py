@@ -8,8 +8,9 @@ from hfv_plant.metrics import diverged
 from hfv_control.io.report import fmt_ts, render
 
 
-def _ms(v) -> str:
-    return "-" if v is None else f"{1e3 * v:.2f}"
+def fmt_ms(v: float | None, places: int = 2) -> str:
+    """Seconds as milliseconds (``places`` decimals), '-' for none."""
+    return "-" if v is None else f"{1e3 * v:.{places}f}"
 
 
 def _gain(m: Mapping[str, Any]) -> str:
@@ -31,8 +32,8 @@ def margins_table(card: Mapping[str, Any], *, markdown: bool = False) -> str:
     rows = []
     for law, c in card["laws"].items():
         mc, md, mr = c["margins"]["continuous"], c["margins"]["discrete"], c["realistic_margins"]
-        rows.append([law, _gain(mc), _pm(mc), _ms(mc["delay_margin_s"]), _gain(md), _pm(md),
-                     _ms(md["delay_margin_s"]), _ms(c["largest_settling_delay_s"]), _ms(mr["delay_margin_s"])])
+        rows.append([law, _gain(mc), _pm(mc), fmt_ms(mc["delay_margin_s"]), _gain(md), _pm(md),
+                     fmt_ms(md["delay_margin_s"]), fmt_ms(c["largest_settling_delay_s"]), fmt_ms(mr["delay_margin_s"])])
     return render(head, rows, left=(0,), markdown=markdown)
 
 
@@ -49,14 +50,14 @@ def realistic_table(card: Mapping[str, Any], *, markdown: bool = False) -> str:
             s0 = r["seed0"]
             gone = diverged(s0)  # no ess or ov shown
             final = r.get("final_margins")
-            rows.append([label, fmt_ts(s0).removesuffix(" s"),
+            rows.append([label, fmt_ts(s0, unit=""),
                          "-" if gone else f"{s0['ess']:.2e}",
                          "-" if gone or s0["ov_pct"] is None else f"{s0['ov_pct']:.2f}",
                          f"{100 * r['settle_rate']:.0f} %", f"{100 * r['diverge_rate']:.0f} %",
                          "-" if r["u_rms_deg"] is None else f"{r['u_rms_deg']:.3f}",
                          "-" if r["rate_rms_deg_s"] is None else f"{r['rate_rms_deg_s']:.2f}",
                          "-" if final is None else ("unstable" if "unstable" in (final.get("note") or "")
-                                                    else _ms(final["delay_margin_s"]))])
+                                                    else fmt_ms(final["delay_margin_s"]))])
     return render(head, rows, left=(0,), markdown=markdown)
 
 

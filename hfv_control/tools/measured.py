@@ -26,8 +26,8 @@ from hfv_plant.plant import build_plant, period_ns
 from hfv_control.core.base import LAWS
 from hfv_control.core.laws import frozen_loop, make_controller
 from hfv_control.core.specs import SCHEMA
-from hfv_control.io.report import render
-from hfv_control.io.scorecard import margins_table, realistic_table
+from hfv_control.io.report import fmt_ts, render
+from hfv_control.io.scorecard import fmt_ms, margins_table, realistic_table
 from hfv_control.sim import analysis
 from hfv_control.sim.delay import first_unsettling_delay
 from hfv_control.sim.offline import simulate, simulate_batch
@@ -62,10 +62,6 @@ def decimals(v: float, digits: int, at_least: int = 0, at_most: int = 9) -> str:
     return f"{v:.{min(at_most, max(at_least, places))}f}"
 
 
-def _ms(v: float | None, places: int = 2) -> str:
-    return "-" if v is None else f"{1e3 * v:.{places}f}"
-
-
 def _paragraph(text: str) -> str:
     """A sentence wrapped as the documents wrap theirs."""
     return textwrap.fill(text, width=95, break_on_hyphens=False)
@@ -92,20 +88,13 @@ def _seeds(scenario: str, law: str, seeds: int) -> tuple[tuple[dict, ...], np.nd
     return tuple(batch.theta_metrics(i).as_dict() for i in range(seeds)), batch.iy_ratio
 
 
-def _ts(m: Mapping[str, Any], places: int) -> str:
-    """A settling time's number, or the word for a flight with none."""
-    if diverged(m):
-        return "diverged"
-    return f"{m['ts_s']:.{places}f}" if m["settled"] else "not settled"
-
-
 def _theta_row(scenario: str, laws: Sequence[str], *, sep: str, ts_places: int, ess_digits: int,
                ov: Callable[[float], str], still: bool = False) -> list[str]:
     """One row of a measured table: one law, or several whose cells are given once when they agree
     (their errors at rounding level, 2 digits, given as a bound when they do not); ``still``: say
     when theta never left 0."""
     ms = [_flight(scenario, law)[1] for law in laws]
-    ts = [_ts(m, ts_places) for m in ms]
+    ts = [fmt_ts(m, ts_places, unit="") for m in ms]
     ts_cell = _join(ts, " / ")
     if all(c[0].isdigit() for c in ts):
         ts_cell += " s"
@@ -248,7 +237,7 @@ def analysis_margins() -> str:
                 raise ValueError(f"{label} ({d}): no margins: {m['note']}")
             hi = m["gain_margin_high"]
             rows.append([label, d, sig(m["gain_margin_low"], 4), "inf" if hi is None else sig(hi, 4),
-                         f"{m['phase_margin_deg']:.2f}", sig(m["crossover_rad_s"], 4), _ms(m["delay_margin_s"], 3),
+                         f"{m['phase_margin_deg']:.2f}", sig(m["crossover_rad_s"], 4), fmt_ms(m["delay_margin_s"], 3),
                          f"{m['disk_margin']:.3f}"])
     return render(head, rows, markdown=True)
 
@@ -288,7 +277,7 @@ def analysis_theta1_q() -> str:
     """docs/analysis.md: how fast the adaptive law's frozen-loop delay margin falls with ``Theta1_q``."""
     p = run_parameters("paper_ideal", law="adaptive")
     margins = [analysis.analyze(p, "discrete", theta=((0.0, q, 0.0), 1.0))["delay_margin_s"] for q in THETA1_Q]
-    return render(["`Theta1_q`", *(f"{q:g}" for q in THETA1_Q)], [["delay margin (ms)", *map(_ms, margins)]],
+    return render(["`Theta1_q`", *(f"{q:g}" for q in THETA1_Q)], [["delay margin (ms)", *map(fmt_ms, margins)]],
                   markdown=True)
 
 
@@ -459,7 +448,7 @@ def scorecard_floor() -> str:
             raise ValueError(f"{law} {sets}: {m['note']}")
         run = _campaign(law, key, False)
         settled = sum(bool(x["settled"]) for x in run["metrics"])
-        dm = _ms(m["delay_margin_s"])
+        dm = fmt_ms(m["delay_margin_s"])
         if _adapting(p):
             finals = _final_margins(law, key, CAMPAIGN_SEEDS)
             stable = [f for f in finals if f is not None]
