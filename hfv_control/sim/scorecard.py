@@ -33,10 +33,11 @@ from hfv_control.sim.scenarios import run_parameters
 
 DESIGN = "paper_ideal"
 REALISTIC = "paper_realistic"
+#: The projection box's parameters (paper_realistic narrows them).
+BOX = ("adaptive.theta1_max", "adaptive.theta2_min", "adaptive.theta2_max")
 #: The adaptive laws as the paper prints them: what paper_realistic sets for its actuator undone.
 AS_PRINTED = {"adaptive.hedging": False,
-              **{name: SCHEMA.defaults()[name] for name in ("adaptive.sigma", "adaptive.emod", "adaptive.theta1_max",
-                                                            "adaptive.theta2_min", "adaptive.theta2_max")}}
+              **{name: SCHEMA.defaults()[name] for name in ("adaptive.sigma", "adaptive.emod", *BOX)}}
 
 
 def realistic_flights(law: str, runs: int, sets: Mapping[str, Any] | None = None) -> dict[str, Any]:

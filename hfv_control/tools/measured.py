@@ -25,14 +25,13 @@ from hfv_plant.plant import build_plant, period_ns
 
 from hfv_control.core.base import LAWS
 from hfv_control.core.laws import frozen_loop, make_controller
-from hfv_control.core.specs import SCHEMA
 from hfv_control.io.report import fmt_ts, render
 from hfv_control.io.scorecard import fmt_ms, margins_table, realistic_table
 from hfv_control.sim import analysis
 from hfv_control.sim.delay import first_unsettling_delay
 from hfv_control.sim.offline import simulate, simulate_batch
 from hfv_control.sim.scenarios import run_parameters
-from hfv_control.sim.scorecard import AS_PRINTED, REALISTIC, scorecard
+from hfv_control.sim.scorecard import AS_PRINTED, BOX, REALISTIC, scorecard
 
 # --- number formats ---------------------------------------------------------------------------
 
@@ -348,8 +347,7 @@ CAMPAIGN_SEEDS = 50
 #: The adaptation frozen: Theta stays at (0, 1).
 FROZEN = {"adaptive.r1": (0.0, 0.0, 0.0), "adaptive.r2": 0.0}
 #: The schema's projection box (what paper_realistic narrows).
-DEFAULT_BOX = {name: SCHEMA.defaults()[name] for name in ("adaptive.theta1_max", "adaptive.theta2_min",
-                                                            "adaptive.theta2_max")}
+DEFAULT_BOX = {name: AS_PRINTED[name] for name in BOX}
 
 
 def _key(sets: Mapping[str, Any]) -> tuple:
