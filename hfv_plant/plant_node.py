@@ -178,6 +178,7 @@ class RealtimeInputs(_HeldInputs):
         self.heard = {t: time.monotonic() for t in INPUTS}
         self.late = {t: 0 for t in INPUTS}  # steps flown with this input late
         self.late_steps = 0  # steps flown with any input late
+        self.steps = 0  # steps flown (a departing one too: it counts among the late ones if its input was)
         self.first_late: list[int] = []  # the first few of them (where in the flight lateness starts)
         self.latency_ns = {t: array("q") for t in INPUTS}  # each input's, from its state's sending
         self.held: set[str] = set()
@@ -213,6 +214,7 @@ class RealtimeInputs(_HeldInputs):
             if src < now_ns:
                 self.late[topic] += 1
                 late = True
+        self.steps += 1
         self.late_steps += late
         if late and len(self.first_late) < 5:
             self.first_late.append(k)
@@ -259,7 +261,7 @@ class RealtimeInputs(_HeldInputs):
         what ``missed`` them)."""
         pl, pacer = self.plant, self.plant.pacer
         p = pl.p
-        steps = max(pl.k, 1)
+        steps = max(self.steps, 1)
         rate = pacer.achieved_rate_hz() if pacer is not None else None
         lateness = pacer.lateness_us() if pacer is not None else percentiles_us(np.empty(0))
         target = pl.target_rate_hz()

@@ -68,6 +68,25 @@ def test_sim_timeout_must_be_finite_and_positive_before_any_node_starts(ros_doma
     assert "[plant]" not in r.stderr and r.stdout == ""  # no node ran
 
 
+
+def test_a_ros_flight_the_plant_ended_writes_its_json_without_metrics(ros_domain, tmp_path):
+    """hybrid at 50 Hz departs (test_cli's diverging run): through the nodes the plant refuses its
+    command of 2.84 rad at 0.12 s (past +-pi/2; offline flies it, and departs at 0.16 s) and holds the
+    last good one, and theta departs at 0.24 s; the plant ends the flight there, diverged. hfv-sim
+    says so in one line, exits 1, and its --json holds the status, the reason and the steps flown,
+    and no metric (before, no file at all)."""
+    out = tmp_path / "ended.json"
+    r = run("hfv-sim", "--ros", "--set", "control_rate_hz=50", "--duration", "1", "--json", out, timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert last_line(r.stderr).startswith("hfv-sim: error: the plant ended the run: diverged: theta departed at"
+                                          " t = 0.240 s"), r.stderr
+    res = json.loads(out.read_text())
+    assert (res["status"], res["complete"], res["law"], res["rate_hz"]) == ("diverged", False, "hybrid", 50.0)
+    # 11 steps flown (states 0..11, t = 0.22 s); the 12th took theta past 1 rad from its command
+    assert (res["steps"], res["planned_steps"], res["ends_at_s"]) == (11, 50, pytest.approx(0.22))
+    assert res["reason"].startswith("theta departed at t = 0.240 s")
+    assert "channels" not in res and "summary" not in res and "realtime" not in res  # lockstep: no realtime figures
+
 # --- hfv-score --format csv ----------------------------------------------------------------------
 
 def edited_bag(tmp_path: Path, name: str, edit) -> Path:

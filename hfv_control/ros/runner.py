@@ -64,7 +64,12 @@ class RosRun(Run):
 
 
 class RunError(RuntimeError):
-    """A ROS run that did not complete."""
+    """A ROS run that did not complete. ``report``: the plant's end report, where the plant ended
+    it (a departure, a clash, a failed step), with its realtime figures in a realtime flight."""
+
+    def __init__(self, message: str, report: dict | None = None):
+        super().__init__(message)
+        self.report = report
 
 
 class RunInterrupted(RunError):
@@ -283,7 +288,8 @@ def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float
                     linger = time.monotonic() + CONFLICT_LINGER_S
                     while time.monotonic() < linger and collector.context.ok() and not signals.stop_requested():
                         executor.spin_once(timeout_sec=0.05)
-                raise RunError(f"the plant ended the run: {collector.done['status']}: {collector.done['reason']}")
+                raise RunError(f"the plant ended the run: {collector.done['status']}: {collector.done['reason']}",
+                               report=collector.done)
             alive()  # raises RunError naming a node process that died
             if time.monotonic() > deadline:
                 raise RunError(f"ROS run timed out after {timeout_s:.0f} s at step {collector.counts['state']}"

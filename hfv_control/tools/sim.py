@@ -64,6 +64,17 @@ def result_dict(run) -> dict:
             **({"realtime": report["realtime"]} if "realtime" in report else {}), **scored}
 
 
+def ended_dict(p, report: dict) -> dict:
+    """The JSON of a ROS flight the plant ended before its end (``diverged``, ``conflict``,
+    ``failed``): its parameters, status and reason, the steps it flew and its realtime figures;
+    no metrics (the collector's record stops short of the flight asked for)."""
+    return {"scenario": p["scenario"], "law": p["law"], "seed": p["seed"], "duration_s": p["duration_s"],
+            "rate_hz": p["control_rate_hz"], "changed_from_scenario": changed_from_scenario(p),
+            "status": report.get("status"), "reason": report.get("reason", ""), "complete": False,
+            "steps": report.get("steps"), "planned_steps": report.get("planned_steps"), "ends_at_s": report.get("t_s"),
+            **({"realtime": report["realtime"]} if "realtime" in report else {})}
+
+
 def withhold(res: dict, status: str, reason: str) -> None:
     """A result that cannot be trusted keeps its label and loses its numbers (as hfv-score does
     for an incomplete bag): no settling time, verdict or error."""
@@ -151,7 +162,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise Interrupted(str(e).removeprefix("interrupted ") + (
                     f"; the bag {args.bag} is closed and readable up to there (scored as incomplete)"
                     if args.bag else "")) from None
-            except (runner.RunError, BagError, ChildError) as e:
+            except runner.RunError as e:
+                if e.report is not None:  # the plant ended the flight: what it says of it, as a result would be
+                    if "realtime" in e.report:
+                        print(f"hfv-sim: {runner.realtime_summary(e.report)}", file=sys.stderr)
+                    if args.json:
+                        with writes():
+                            write_json(ended_dict(params, e.report), args.json)
+                raise ToolError(str(e), status=1) from None
+            except (BagError, ChildError) as e:
                 raise ToolError(str(e), status=1) from None
             finally:
                 signals.restore(saved)

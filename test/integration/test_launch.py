@@ -89,11 +89,13 @@ def test_a_flight_recorded_with_the_arguments_asked_for_equals_the_offline_core(
 def test_a_flight_that_fails_makes_ros2_launch_exit_1(workspace, ros_domain, tmp_path, recorded):
     """A realtime flight that misses its thresholds (none is met with a 0 ms overrun allowed)
     ends realtime_missed: the plant exits 1, and so does ``ros2 launch``, naming it; with a bag
-    too, though the recorder, done at the plant's end report, exits 0 before the plant does."""
+    too, though the recorder, done at the plant's end report, exits 0 before the plant does. At a
+    tenth of real time, which any machine keeps: at 1 kHz a slower machine's four processes flew
+    every step late and the flight departed at 0.4 s (diverged, not the ending under test)."""
     need_ros2()
     from hfv_control.io.bag import score_bag
     strict = tmp_path / "strict.yaml"
-    strict.write_text("/**:\n  ros__parameters:\n    realtime.max_overrun_ms: 0.0\n")
+    strict.write_text("/**:\n  ros__parameters:\n    realtime.max_overrun_ms: 0.0\n    realtime.speed: 0.1\n")
     bag = tmp_path / "bag"
     out = _launch(workspace, ros_domain, "mode:=realtime", "duration_s:=0.5", f"params_file:={strict}",
                   *([f"bag:={bag}"] if recorded else []))

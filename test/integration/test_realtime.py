@@ -104,7 +104,9 @@ def test_a_departure_in_a_flight_that_was_not_realtime_says_so(ros_domain):
                   r" departure may be the machine's, not the law's", msg)
     assert m is not None, msg
     late, steps = int(m.group(2)), int(m.group(3))
-    assert abs(float(m.group(1)) - 0.16) <= 0.1 and steps >= 5 and late >= steps - 3, msg
+    # the departing step is one of those flown (once it counted among the late ones only: "400 of 399")
+    assert abs(float(m.group(1)) - 0.16) <= 0.1 and steps >= 5 and steps - 3 <= late <= steps, msg
+    assert abs(float(m.group(1)) - steps / 50.0) < 1e-9, msg  # departed at the end of the last step flown
 
 class Retuner(Node):
     """Sets ``cascade.w_theta`` 2 -> 3 on the controller when it hears the state of ``at_ns``, as a
