@@ -35,8 +35,9 @@ def flight(rate: float, duration: float, *, multiprocess: bool = False, speed: f
     go = runner.run_multiprocess if multiprocess else runner.run_in_process
     try:
         run = go(p, timeout_s=300 + 4 * duration / speed, **({} if multiprocess else {"quiet": True}))
-    except runner.RunError as e:  # e.g. a departure: the figures are not there, the status is
-        return {"status": str(e).split(":")[1].strip() if ":" in str(e) else "failed", "error": str(e)}
+    except runner.RunError as e:  # e.g. a departure: the plant's report, where it ended the flight
+        report = e.report or {}
+        return {"status": report.get("status", "failed"), "error": str(e), **report.get("realtime", {})}
     return {"status": run.report["status"], **run.report["realtime"]}
 
 

@@ -86,6 +86,17 @@ def test_a_ros_flight_the_plant_ended_writes_its_json_without_metrics(ros_domain
     assert (res["steps"], res["planned_steps"], res["ends_at_s"]) == (11, 50, pytest.approx(0.22))
     assert res["reason"].startswith("theta departed at t = 0.240 s")
     assert "channels" not in res and "summary" not in res and "realtime" not in res  # lockstep: no realtime figures
+    assert res["retunes"] == []
+
+
+def test_a_ros_flight_the_plant_ended_and_a_json_it_cannot_write_keeps_both_reasons(ros_domain, tmp_path):
+    r = run("hfv-sim", "--ros", "--set", "control_rate_hz=50", "--duration", "1", "--json", tmp_path / "no" / "x.json",
+            timeout=120)
+    assert r.returncode == 1, r.stderr  # the flight's failure, not bad input (2)
+    line = last_line(r.stderr)
+    assert line.startswith("hfv-sim: error: the plant ended the run: diverged: theta departed at t = 0.240 s"), line
+    assert line.endswith(f"; cannot write {tmp_path / 'no' / 'x.json'}: No such file or directory"), line
+
 
 # --- hfv-score --format csv ----------------------------------------------------------------------
 

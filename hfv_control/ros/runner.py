@@ -65,11 +65,13 @@ class RosRun(Run):
 
 class RunError(RuntimeError):
     """A ROS run that did not complete. ``report``: the plant's end report, where the plant ended
-    it (a departure, a clash, a failed step), with its realtime figures in a realtime flight."""
+    it (a departure, a clash, a failed step), with its realtime figures in a realtime flight;
+    ``retunes``: what the nodes had applied by then (:func:`applied_changes`)."""
 
-    def __init__(self, message: str, report: dict | None = None):
+    def __init__(self, message: str, report: dict | None = None, retunes: Sequence[dict] = ()):
         super().__init__(message)
         self.report = report
+        self.retunes = list(retunes)
 
 
 class RunInterrupted(RunError):
@@ -289,7 +291,7 @@ def _wait(executor, collector: Collector, p: Mapping[str, Any], timeout_s: float
                     while time.monotonic() < linger and collector.context.ok() and not signals.stop_requested():
                         executor.spin_once(timeout_sec=0.05)
                 raise RunError(f"the plant ended the run: {collector.done['status']}: {collector.done['reason']}",
-                               report=collector.done)
+                               report=collector.done, retunes=applied_changes(collector.applied))
             alive()  # raises RunError naming a node process that died
             if time.monotonic() > deadline:
                 raise RunError(f"ROS run timed out after {timeout_s:.0f} s at step {collector.counts['state']}"

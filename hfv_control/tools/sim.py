@@ -64,13 +64,17 @@ def result_dict(run) -> dict:
             **({"realtime": report["realtime"]} if "realtime" in report else {}), **scored}
 
 
-def ended_dict(p, report: dict) -> dict:
+def ended_dict(p, report: dict, retunes: Sequence[dict] = ()) -> dict:
     """The JSON of a ROS flight the plant ended before its end (``diverged``, ``conflict``,
-    ``failed``): its parameters, status and reason, the steps it flew and its realtime figures;
-    no metrics (the collector's record stops short of the flight asked for)."""
-    return {"scenario": p["scenario"], "law": p["law"], "seed": p["seed"], "duration_s": p["duration_s"],
-            "rate_hz": p["control_rate_hz"], "changed_from_scenario": changed_from_scenario(p),
-            "status": report.get("status"), "reason": report.get("reason", ""), "complete": False,
+    ``failed``): its parameters, the law(s) it flew and its retunes, status and reason, where it
+    ended (``steps``, ``ends_at_s``: the last state published, the step before a departure; the
+    reason gives the departure's time) and its realtime figures; no metrics (the record stops short
+    of the flight asked for)."""
+    from hfv_control.io.bag import flown_laws
+    return {"scenario": p["scenario"], "law": flown_laws(retunes, p["law"]) or p["law"], "seed": p["seed"],
+            "duration_s": p["duration_s"], "rate_hz": p["control_rate_hz"],
+            "changed_from_scenario": changed_from_scenario(p), "status": report.get("status"),
+            "reason": report.get("reason", ""), "complete": False, "retunes": list(retunes),
             "steps": report.get("steps"), "planned_steps": report.get("planned_steps"), "ends_at_s": report.get("t_s"),
             **({"realtime": report["realtime"]} if "realtime" in report else {})}
 
@@ -167,8 +171,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     if "realtime" in e.report:
                         print(f"hfv-sim: {runner.realtime_summary(e.report)}", file=sys.stderr)
                     if args.json:
-                        with writes():
-                            write_json(ended_dict(params, e.report), args.json)
+                        try:
+                            with writes():
+                                write_json(ended_dict(params, e.report, e.retunes), args.json)
+                        except ToolError as w:  # the flight's end first, then what could not be written
+                            raise ToolError(f"{e}; {w}", status=1) from None
                 raise ToolError(str(e), status=1) from None
             except (BagError, ChildError) as e:
                 raise ToolError(str(e), status=1) from None

@@ -91,22 +91,25 @@ def test_realtime_holds_late_inputs_and_reports_its_rate(ros_domain):
 
 
 def test_a_departure_in_a_flight_that_was_not_realtime_says_so(ros_domain):
-    """hybrid at 50 Hz departs in lockstep too (at 0.16 s, test_cli's diverging run); here every
-    disturbance comes 45 ms after its state (more than two 20 ms periods), so every step flies a late
-    input, and the plant's reason says that the departure may be the machine's."""
+    """hybrid at 50 Hz departs in any mode (offline at 0.16 s, test_cli's diverging run; through the
+    nodes in lockstep at 0.24 s, test_cli_input's); here every disturbance comes 45 ms after its state
+    (more than two 20 ms periods), so every step flies a late input, and the plant's reason says that
+    the departure may be the machine's."""
     p = harsh(1.0, **{"mode": "realtime", "control_rate_hz": 50.0})
     with pytest.raises(runner.RunError) as e:
         runner.run_in_process(p, timeout_s=60,
                               replace={"disturbance_injector": functools.partial(LateInjector, delay_s=0.045)})
     msg = str(e.value)
+    # the rate and the latest tick may have missed too (a dozen ticks, on a busy machine): other clauses
     m = re.search(r"diverged: theta departed at t = ([\d.]+) s: .* in a flight that was not realtime up to there"
-                  r" \((\d+) of (\d+) steps \([\d.]+ %\) flown with a late input, more than 0.1 %\): the"
-                  r" departure may be the machine's, not the law's", msg)
+                  r" \((?:[^()]*; )?(\d+) of (\d+) steps \([\d.]+ %\) flown with a late input, more than 0.1 %"
+                  r"(?:; [^()]*)?\): the departure may be the machine's, not the law's", msg)
     assert m is not None, msg
     late, steps = int(m.group(2)), int(m.group(3))
     # the departing step is one of those flown (once it counted among the late ones only: "400 of 399")
-    assert abs(float(m.group(1)) - 0.16) <= 0.1 and steps >= 5 and steps - 3 <= late <= steps, msg
+    assert 0.1 <= float(m.group(1)) <= 0.5 and steps >= 5 and steps - 3 <= late <= steps, msg
     assert abs(float(m.group(1)) - steps / 50.0) < 1e-9, msg  # departed at the end of the last step flown
+
 
 class Retuner(Node):
     """Sets ``cascade.w_theta`` 2 -> 3 on the controller when it hears the state of ``at_ns``, as a

@@ -74,7 +74,7 @@ def test_describe_get_list_and_dump_answer_alike(flight):
         ours = hfv_param(flight, *verb)
         assert theirs.returncode == 0 and ours.returncode == 0, (theirs.stderr, ours.stderr)
         assert ours.stdout == theirs.stdout, verb
-    # every node: a fresh process waits for discovery to settle before it lists (it knew no node at first)
+    # every node: a fresh process listens for the whole --timeout before it lists (it knew no node at first)
     everyone = hfv_param(flight, "list")
     assert everyone.returncode == 0, everyone.stderr
     for node in NODES:
