@@ -357,7 +357,13 @@ def test_realtime_late_inputs_are_warned_reported_and_the_flight_is_not_complete
     rep = run.report
     rt = rep["realtime"]
     assert rep["status"] == "realtime_missed" and not rt["met"], rep
-    assert rt["target_rate_hz"] == 200.0 and rt["achieved_rate_hz"] > 0 and rt["tick_lateness_us"]["max"] >= 0.0
+    assert rt["target_rate_hz"] == 200.0 and rt["tick_lateness_us"]["max"] >= 0.0
+    # Ticks on absolute deadlines (anchor + i x 5 ms, each late by 0..max; hfv_ros.pacing): the achieved
+    # rate, ticks over the first-to-last span, is off the target only by the last tick's lateness and
+    # each overrun's re-anchoring (at most max each), over a span of about the flight's 1 s. A period
+    # timer's drift (each tick due a period after the last one ran) is not.
+    shift_s = rt["tick_lateness_us"]["max"] * 1e-6 * (1 + rt["overruns"])
+    assert abs(rt["achieved_rate_hz"] - 200.0) <= 200.0 * shift_s / (0.99 - shift_s) + 1e-9, rt
     assert rt["late_inputs"]["disturbance"] > 0.5 * 200  # 12 ms at 5 ms steps: nearly every one is late
     assert rt["late_steps"] >= rt["late_inputs"]["disturbance"] and "flown with a late input" in rep["reason"]
     assert rt["first_late_steps"] == [0, 1, 2, 3, 4]  # late from the first step: 12 ms is more than a period
