@@ -82,6 +82,10 @@ def build_parser() -> ToolParser:
     return ap
 
 
+#: How long the ROS teardown may take once the answer is out (s).
+CLOSE_S = 10.0
+
+
 class Client:
     """A hidden node of its own (its own context, no services of its own) asking other nodes."""
 
@@ -99,10 +103,20 @@ class Client:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
+    def close(self, within_s: float = CLOSE_S) -> None:
+        """The node, executor and context destroyed, within ``within_s``: destroying them once hung
+        for good after the answer was printed (an rclpy/Fast DDS teardown hang, 1 call in some 300
+        of a test run). Past it, faulthandler's watchdog (a thread that needs no GIL) prints every
+        thread's stack, where it hung, and ends the process, status 1."""
+        import faulthandler
+        sys.stdout.flush()
+        faulthandler.dump_traceback_later(within_s, exit=True)
+        try:
+            self.executor.shutdown()
+            self.node.destroy_node()
+            self.rclpy.try_shutdown(context=self.context)
+        finally:
+            faulthandler.cancel_dump_traceback_later()
 
     def nodes(self, hidden: bool = False) -> list[str]:
         names = [(ns.rstrip("/") + "/" + n) for n, ns in self.node.get_node_names_and_namespaces()]

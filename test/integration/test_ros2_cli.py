@@ -116,3 +116,20 @@ def test_topic_echo_once_shows_a_current_state(flight):
     assert set(msg["vector"]) == {"x", "y", "z"} and msg["header"]["stamp"]["sec"] >= 0
     # current data: the flight was flying for a while; the echo joined mid-flight (volatile topics)
     assert msg["header"]["stamp"]["sec"] * 1e9 + msg["header"]["stamp"]["nanosec"] > 0
+
+
+def test_hfv_param_ends_within_its_bound_when_the_ros_teardown_hangs(ros_domain):
+    """A teardown that never ends (here the executor's shutdown made to sleep; once, for real, the
+    node's destruction after ``get`` had printed its answer): the process ends within the bound,
+    status 1, the answer already out and every thread's stack on stderr saying where it hung."""
+    code = ("import time\n"
+            "from hfv_control.tools.param import Client\n"
+            "c = Client()\n"
+            "print('answer')\n"
+            "c.executor.shutdown = lambda *a, **k: time.sleep(60)\n"
+            "c.close(within_s=1.0)\n")
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 1 and r.stdout == "answer\n", r.stdout + r.stderr
+    assert time.monotonic() - t0 < 20.0  # not the 60 s of the hang (start-up takes a few seconds)
+    assert "Timeout (0:00:01)!" in r.stderr and "in close" in r.stderr, r.stderr
