@@ -105,8 +105,8 @@ class Client:
 
     def close(self, within_s: float = CLOSE_S) -> None:
         """The node, executor and context destroyed, within ``within_s``: destroying them once hung
-        for good after the answer was printed (an rclpy/Fast DDS teardown hang, 1 call in some 300
-        of a test run). Past it, faulthandler's watchdog (a thread that needs no GIL) prints every
+        for good after the answer was printed (an rclpy/Fast DDS teardown hang, in one of some ten
+        full test runs). Past it, faulthandler's watchdog (a thread that needs no GIL) prints every
         thread's stack, where it hung, and ends the process, status 1."""
         import faulthandler
         sys.stdout.flush()
