@@ -18,7 +18,9 @@ def parts(tier):
 
 
 def check(path, name):
-    for held, indent in docs.current(path.read_text(encoding="utf-8"), name):  # every copy the file holds
+    copies = docs.current(path.read_text(encoding="utf-8"), name)
+    assert copies, f"{path.name} holds no copy of {name}"
+    for held, indent in copies:  # every copy the file holds
         assert held == docs.block(name, indent)
 
 

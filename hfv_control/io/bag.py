@@ -655,12 +655,12 @@ def laws_flown(retunes: Iterable[Mapping[str, Any]], law: str | None) -> list[st
     return [law, *(r["new"] for r in law_switches(retunes, law))]
 
 
-def flown_laws(retunes: Iterable[Mapping[str, Any]], law: str | None) -> str | None:
-    """What flew when the law was switched mid-flight: ``hybrid -> nominal at 1.011 s`` (None when
-    it was not)."""
+def law_label(retunes: Iterable[Mapping[str, Any]], law: str | None) -> str | None:
+    """What a flight's rows call its law: the start law ``law``, or, when the controller was
+    switched mid-flight, ``hybrid -> nominal at 1.011 s``."""
     switches = law_switches(retunes, law)
     if not switches or law is None:
-        return None
+        return law
     return law + "".join(f" -> {r['new']} at {r['t_s']:.3f} s" for r in switches)
 
 
@@ -684,7 +684,7 @@ def score_bag(path: str | Path, *, metrics_params: Mapping[str, Any] | None = No
         metrics.withhold(scored)
     info = f.info
     return {"bag": str(path), "scenario": info.get("scenario"),
-            "law": flown_laws(f.retunes, info.get("law")) or info.get("law"), "seed": info.get("seed"),
+            "law": law_label(f.retunes, info.get("law")), "seed": info.get("seed"),
             "duration_s": p.get("duration_s"), "rate_hz": p.get("control_rate_hz"),
             "changed_from_scenario": changed_from_scenario(p), "ess_window_s": mp["metrics.ess_window_s"], **whole,
             "scored_on": T.STATE_TRUE.name if f.counts[T.STATE_TRUE.name] else T.STATE.name,

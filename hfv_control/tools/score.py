@@ -31,17 +31,11 @@ from hfv_control.io.report import comparison_table, fmt_num, fmt_ts, render, wri
 from hfv_control.tools.common import ToolError, ToolParser, console, writes
 
 
-def flown_laws(f: Flight) -> list[str | None]:
-    """The laws the flight flew: its start law (None: the run description names none), then each
-    one it was switched to."""
-    return laws_flown(f.retunes, f.info.get("law"))
-
-
 def bag_series(f: Flight) -> dict:
     """The sheet's series (:func:`hfv_control.io.plot.figure`) of a flight: the observer's
     estimate only if a law it flew has an observer, the adaptation only if one adapts."""
     from hfv_control import topics as T
-    specs = [LAWS[law] for law in flown_laws(f) if law in LAWS]
+    specs = [LAWS[law] for law in laws_flown(f.retunes, f.info.get("law")) if law in LAWS]
     series = {"t": f.t, "x": f.x, "u": f.u, "d": f.d, "y": f.y[:, :T.OUTPUTS.index("elevator_applied")]}
     if any(s.observer for s in specs):
         series["dhat"] = f.dhat
@@ -72,7 +66,8 @@ def plot_bag(path: str | Path, out: str | Path):
     from hfv_control.io.plot import figure
     f = read_bag(path)
     info = f.info
-    laws = " -> ".join(str(law) for law in flown_laws(f))  # a switched flight is not its start law's
+    # a switched flight is not its start law's (None: the run description names none)
+    laws = " -> ".join(str(law) for law in laws_flown(f.retunes, info.get("law")))
     title = f"{info.get('scenario')} / {laws} / seed {info.get('seed')}"
     return figure(bag_series(f), f.reference(), title, str(out), marks=retune_marks(f.retunes))
 

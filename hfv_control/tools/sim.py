@@ -51,17 +51,25 @@ def parameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return parameters_from(args, seed=args.seed, duration_s=args.duration)
 
 
+def _flight(p, retunes: Sequence[dict]) -> dict:
+    """What every JSON of a flight starts with: its scenario, law(s) flown (a switch mid-flight
+    too), seed, duration, rate and what it changed from its scenario."""
+    from hfv_control.io.bag import law_label
+    return {"scenario": p["scenario"], "law": law_label(retunes, p["law"]), "seed": p["seed"],
+            "duration_s": p["duration_s"], "rate_hz": p["control_rate_hz"],
+            "changed_from_scenario": changed_from_scenario(p)}
+
+
+def _realtime(report: dict) -> dict:
+    return {"realtime": report["realtime"]} if "realtime" in report else {}
+
+
 def result_dict(run) -> dict:
     p = run.params
-    scored = run.score()
     report = getattr(run, "report", None) or {}
-    from hfv_control.io.bag import flown_laws
-    law = flown_laws(getattr(run, "retunes", None) or (), p["law"]) or p["law"]  # a law switched mid-flight too
-    return {"scenario": p["scenario"], "law": law, "seed": p["seed"], "iy_ratio": run.iy_ratio,
-            "duration_s": p["duration_s"], "rate_hz": p["control_rate_hz"],
-            "changed_from_scenario": changed_from_scenario(p), "ess_window_s": p["metrics.ess_window_s"],
-            "status": report.get("status", "completed"), "retunes": list(getattr(run, "retunes", None) or ()),
-            **({"realtime": report["realtime"]} if "realtime" in report else {}), **scored}
+    retunes = list(getattr(run, "retunes", None) or ())
+    return {**_flight(p, retunes), "iy_ratio": run.iy_ratio, "ess_window_s": p["metrics.ess_window_s"],
+            "status": report.get("status", "completed"), "retunes": retunes, **_realtime(report), **run.score()}
 
 
 def ended_dict(p, report: dict, retunes: Sequence[dict] = ()) -> dict:
@@ -70,13 +78,9 @@ def ended_dict(p, report: dict, retunes: Sequence[dict] = ()) -> dict:
     ended (``steps``, ``ends_at_s``: the last state published, the step before a departure; the
     reason gives the departure's time) and its realtime figures; no metrics (the record stops short
     of the flight asked for)."""
-    from hfv_control.io.bag import flown_laws
-    return {"scenario": p["scenario"], "law": flown_laws(retunes, p["law"]) or p["law"], "seed": p["seed"],
-            "duration_s": p["duration_s"], "rate_hz": p["control_rate_hz"],
-            "changed_from_scenario": changed_from_scenario(p), "status": report.get("status"),
-            "reason": report.get("reason", ""), "complete": False, "retunes": list(retunes),
-            "steps": report.get("steps"), "planned_steps": report.get("planned_steps"), "ends_at_s": report.get("t_s"),
-            **({"realtime": report["realtime"]} if "realtime" in report else {})}
+    return {**_flight(p, retunes), "status": report.get("status"), "reason": report.get("reason", ""),
+            "complete": False, "retunes": list(retunes), "steps": report.get("steps"),
+            "planned_steps": report.get("planned_steps"), "ends_at_s": report.get("t_s"), **_realtime(report)}
 
 
 def withhold(res: dict, status: str, reason: str) -> None:
