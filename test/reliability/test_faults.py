@@ -120,10 +120,14 @@ def test_signal_to_a_multiprocess_runner_stops_every_child_and_closes_the_bag(tm
 
 
 @pytest.mark.realtime
-@pytest.mark.parametrize("name", [
-    "controller", "observer", "disturbance_injector"])
-def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
+@pytest.mark.parametrize("names", [("controller",), ("observer", "disturbance_injector")],
+                         ids=["controller", "observer+disturbance_injector"])
+def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, names):
     """Kill a node mid-flight (SIGKILL) and start it again: the plant (realtime) flew on and takes it back.
+
+    The observer and the injector are killed and restarted together, in one flight (each has its
+    own checks below, and neither's depends on the other: the observer's estimate is replayed from
+    the flight's own record); the controller, which flies another airframe, in one of its own.
 
     The default airframe is statically unstable (short-period pole +5.2 /s, time
     constant 0.19 s): with the elevator frozen for the 1-4 s a Python node takes
@@ -147,7 +151,7 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     sets = {"duration_s": 20.0, "mode": "realtime", "control_rate_hz": rate, "step_timeout_s": 0.5,
             "controller.estimate_stale_steps": 20}
     restart_with = None
-    if name == "controller":
+    if names == ("controller",):
         sets.update({"aero.cm_a": -run_parameters("paper_harsh")["aero.cm_a"], "disturbance.enabled": False})
         restart_with = {"theta_c_deg": 5.0}
     else:
@@ -163,104 +167,107 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
 
     def hook(procs, step):
         if state["killed"] is None and step >= k_kill:
-            procs.procs[name].send_signal(signal.SIGKILL)
+            for name in names:
+                procs.procs[name].send_signal(signal.SIGKILL)
             state["killed"] = step
         elif state["restarted"] is None and state["killed"] is not None and step >= k_restart:
-            procs.procs[name].wait(timeout=10)
-            procs.restart(name, restart_with)
+            for name in names:
+                procs.procs[name].wait(timeout=10)
+                procs.restart(name, restart_with)
             state["restarted"] = step
 
     logs = tmp_path / "logs"
-    run = runner.run_multiprocess(p, timeout_s=120, expendable=(name,), hook=hook, keep_logs=str(logs))
+    run = runner.run_multiprocess(p, timeout_s=120, expendable=names, hook=hook, keep_logs=str(logs))
     assert state["restarted"] is not None
     n = len(run.t)
     last_s = int(1.0 * rate)
     assert np.isfinite(run.x).all(), "every state of the flight is present"  # the plant flew on
     plant_log = (logs / "plant.log").read_text()
-    node_log = (logs / f"{name}.log").read_text().split("--- restarted by the runner")
-    assert len(node_log) == 2, "one restart"
-    assert "joining a run in progress at t =" in node_log[1]
-    joined_s = float(node_log[1].split("joining a run in progress at t = ")[1].split(" s")[0])
-    k_join = int(round(joined_s * rate))
-    # a restarted node takes 2-6 s here to import, load its kernels and be discovered (Fast DDS); a later
-    # rejoin leaves too little flight
-    assert k_restart <= k_join < n - 6 * rate, joined_s
-    print(f"{name}: killed at {state['killed'] / rate:.2f} s, restarted at {state['restarted'] / rate:.2f} s,"
-          f" joined at {joined_s:.2f} s (simulated = wall time)")
-    if name == "controller":
-        missing = np.isnan(run.u)
-        assert run.missing_commands == missing.sum() > 0
-        assert missing[k_kill + 20:k_join - 20].all(), "no command while the controller was down"
-        assert "no hfv/elevator_cmd for" in plant_log and "holding the last one" in plant_log
-        assert "hfv/elevator_cmd is published again at step" in plant_log
-        applied_s = float(node_log[1].split("the plant flies this controller's commands again (since ")[1]
-                          .split(" s")[0])
-        assert joined_s <= applied_s < p["duration_s"] - 5.0, applied_s
-        # each reader matches the restarted node's publisher on its own: the runner's collector can
-        # match after the plant does, so its record resumes at its own first command after the
-        # rejoin, and the first samples to a new reader can be ragged
-        k_applied = int(round(applied_s * rate))
-        k_first = k_applied + int(np.argmax(~missing[k_applied:]))
-        assert not missing[k_first:].all(), "the collector has the restarted controller's commands again"
-        assert k_first + int(rate) < n - 3 * rate, "... early enough to hold the last seconds of the flight"
-        assert not missing[k_first + int(rate):].any(), "every command from shortly after that to the end"
-        # before the kill the first controller held 3.27 deg, and the frozen elevator kept it there
-        assert abs(np.degrees(run.x[k_kill, 2]) - p["theta_c_deg"]) < 0.1
-    elif name == "disturbance_injector":
-        missing = np.isnan(run.d[:, 0])
-        assert "no hfv/disturbance for" in plant_log and "hfv/disturbance is published again" in plant_log
-        k_again = int(plant_log.split("hfv/disturbance is published again at step ")[1].split(":")[0])
-        assert k_join <= k_again < n - 5 * rate, k_again
-        # the collector matches the restarted injector on its own (see the controller's case above)
-        k_back = k_again + int(np.argmax(~missing[k_again:])) + int(rate)
-        assert k_back < n - 3 * rate, "the collector has the restarted injector's disturbances again, in time"
-        # the last step's disturbance may come after the realtime run is complete (the runner waits
-        # for the states and the commands, not for it): seen once in CI, NaN there, honestly missing
-        assert missing[k_kill + 20:k_join - 20].all() and not missing[k_back:n - 1].any()
-        from hfv_plant.disturbance import disturbance_from_params
-        profile = disturbance_from_params(p)
-        for k in (k_back, n - 2):  # the restarted injector's d(t) is the profile's, exactly
-            np.testing.assert_array_equal(run.d[k], profile(run.t[k]))
-    else:
-        # the controller flew on, without the estimate: every command in the record, but for the first
-        # few in realtime, where the controller's writer publishes at once (it does not hold a first
-        # message there) and can match the runner's collector a few steps after the plant (9 of 4001
-        # steps once here; the record says so, the plant's own count of late steps is apart)
-        missing = np.flatnonzero(np.isnan(run.u))
-        assert run.missing_commands == missing.size and (missing < int(0.1 * rate)).all(), missing
-        ctl_log = (logs / "controller.log").read_text()
-        assert "falling back to law 'indi_observer' without the observer" in ctl_log
-        assert "uses the observer again" in ctl_log
-        # The restarted observer computes the observer's estimate again: what the core's observer
-        # gives on this flight's record (the measured states, the elevator the plant reports it
-        # flew), started afresh from the state it joined at, as the node does. Right after the
-        # join they can differ (the node's readers match the plant's writers one by one, and until
-        # the outputs match it models the elevator from the commands; with eps = 0.01 a small
-        # difference in z saturates dhat), then the contraction of the sliding mode brings the two
-        # together: equal to the bit over the last 3 s in 15 of 15 runs here, 10 of them with two CPU
-        # hogs. The first observer, before the kill, is the same computation from step 0.
-        # (Not |dhat - d| against its value before the kill, as before: dhat estimates the lumped
-        # disturbance, whose model-mismatch part depends on the trajectory flown without it.)
-        from hfv_control.core.laws import observer_from_params
-        from hfv_plant.model import nominal_model
+    for name in names:
+        node_log = (logs / f"{name}.log").read_text().split("--- restarted by the runner")
+        assert len(node_log) == 2, "one restart"
+        assert "joining a run in progress at t =" in node_log[1]
+        joined_s = float(node_log[1].split("joining a run in progress at t = ")[1].split(" s")[0])
+        k_join = int(round(joined_s * rate))
+        # a restarted node takes 2-6 s here to import, load its kernels and be discovered (Fast DDS); a later
+        # rejoin leaves too little flight
+        assert k_restart <= k_join < n - 6 * rate, joined_s
+        print(f"{name}: killed at {state['killed'] / rate:.2f} s, restarted at {state['restarted'] / rate:.2f} s,"
+              f" joined at {joined_s:.2f} s (simulated = wall time)")
+        if name == "controller":
+            missing = np.isnan(run.u)
+            assert run.missing_commands == missing.sum() > 0
+            assert missing[k_kill + 20:k_join - 20].all(), "no command while the controller was down"
+            assert "no hfv/elevator_cmd for" in plant_log and "holding the last one" in plant_log
+            assert "hfv/elevator_cmd is published again at step" in plant_log
+            applied_s = float(node_log[1].split("the plant flies this controller's commands again (since ")[1]
+                              .split(" s")[0])
+            assert joined_s <= applied_s < p["duration_s"] - 5.0, applied_s
+            # each reader matches the restarted node's publisher on its own: the runner's collector can
+            # match after the plant does, so its record resumes at its own first command after the
+            # rejoin, and the first samples to a new reader can be ragged
+            k_applied = int(round(applied_s * rate))
+            k_first = k_applied + int(np.argmax(~missing[k_applied:]))
+            assert not missing[k_first:].all(), "the collector has the restarted controller's commands again"
+            assert k_first + int(rate) < n - 3 * rate, "... early enough to hold the last seconds of the flight"
+            assert not missing[k_first + int(rate):].any(), "every command from shortly after that to the end"
+            # before the kill the first controller held 3.27 deg, and the frozen elevator kept it there
+            assert abs(np.degrees(run.x[k_kill, 2]) - p["theta_c_deg"]) < 0.1
+        elif name == "disturbance_injector":
+            missing = np.isnan(run.d[:, 0])
+            assert "no hfv/disturbance for" in plant_log and "hfv/disturbance is published again" in plant_log
+            k_again = int(plant_log.split("hfv/disturbance is published again at step ")[1].split(":")[0])
+            assert k_join <= k_again < n - 5 * rate, k_again
+            # the collector matches the restarted injector on its own (see the controller's case above)
+            k_back = k_again + int(np.argmax(~missing[k_again:])) + int(rate)
+            assert k_back < n - 3 * rate, "the collector has the restarted injector's disturbances again, in time"
+            # the last step's disturbance may come after the realtime run is complete (the runner waits
+            # for the states and the commands, not for it): seen once in CI, NaN there, honestly missing
+            assert missing[k_kill + 20:k_join - 20].all() and not missing[k_back:n - 1].any()
+            from hfv_plant.disturbance import disturbance_from_params
+            profile = disturbance_from_params(p)
+            for k in (k_back, n - 2):  # the restarted injector's d(t) is the profile's, exactly
+                np.testing.assert_array_equal(run.d[k], profile(run.t[k]))
+        else:
+            # the controller flew on, without the estimate: every command in the record, but for the first
+            # few in realtime, where the controller's writer publishes at once (it does not hold a first
+            # message there) and can match the runner's collector a few steps after the plant (9 of 4001
+            # steps once here; the record says so, the plant's own count of late steps is apart)
+            missing = np.flatnonzero(np.isnan(run.u))
+            assert run.missing_commands == missing.size and (missing < int(0.1 * rate)).all(), missing
+            ctl_log = (logs / "controller.log").read_text()
+            assert "falling back to law 'indi_observer' without the observer" in ctl_log
+            assert "uses the observer again" in ctl_log
+            # The restarted observer computes the observer's estimate again: what the core's observer
+            # gives on this flight's record (the measured states, the elevator the plant reports it
+            # flew), started afresh from the state it joined at, as the node does. Right after the
+            # join they can differ (the node's readers match the plant's writers one by one, and until
+            # the outputs match it models the elevator from the commands; with eps = 0.01 a small
+            # difference in z saturates dhat), then the contraction of the sliding mode brings the two
+            # together: equal to the bit over the last 3 s in 15 of 15 runs here, 10 of them with two CPU
+            # hogs. The first observer, before the kill, is the same computation from step 0.
+            # (Not |dhat - d| against its value before the kill, as before: dhat estimates the lumped
+            # disturbance, whose model-mismatch part depends on the trajectory flown without it.)
+            from hfv_control.core.laws import observer_from_params
+            from hfv_plant.model import nominal_model
 
-        def replay(k0: int, k1: int) -> np.ndarray:
-            obs = observer_from_params(p, *nominal_model(p))
-            obs.reset(run.x_meas[k0:k0 + 1])
-            out = np.empty((k1 - k0, 3))
-            for k in range(k0, k1):
-                out[k - k0] = obs.estimate(run.x_meas[k:k + 1])[0]
-                obs.update(run.x_meas[k:k + 1], run.u_applied[k:k + 1])
-            return out
-        tail = slice(n - 3 * int(rate), n - 1)  # the last step's estimate may come after the run completes
-        assert np.isfinite(run.dhat[tail]).all(), "the collector has the restarted observer's estimates"
-        np.testing.assert_allclose(run.dhat[tail], replay(k_join, n - 1)[tail.start - k_join:], rtol=0, atol=1e-9)
-        # the runner kills on the collector's count of states: the last estimates before it may be missing
-        before = slice(0, k_kill - int(0.1 * rate))
-        got = np.isfinite(run.dhat[before, 0])
-        assert got.mean() > 0.9, "the collector has the first observer's estimates"
-        np.testing.assert_allclose(run.dhat[before][got], replay(0, before.stop)[got], rtol=0, atol=1e-9)
-        assert np.abs(run.dhat[tail]).max() > 0.05  # an estimate, not two zeros
+            def replay(k0: int, k1: int) -> np.ndarray:
+                obs = observer_from_params(p, *nominal_model(p))
+                obs.reset(run.x_meas[k0:k0 + 1])
+                out = np.empty((k1 - k0, 3))
+                for k in range(k0, k1):
+                    out[k - k0] = obs.estimate(run.x_meas[k:k + 1])[0]
+                    obs.update(run.x_meas[k:k + 1], run.u_applied[k:k + 1])
+                return out
+            tail = slice(n - 3 * int(rate), n - 1)  # the last step's estimate may come after the run completes
+            assert np.isfinite(run.dhat[tail]).all(), "the collector has the restarted observer's estimates"
+            np.testing.assert_allclose(run.dhat[tail], replay(k_join, n - 1)[tail.start - k_join:], rtol=0, atol=1e-9)
+            # the runner kills on the collector's count of states: the last estimates before it may be missing
+            before = slice(0, k_kill - int(0.1 * rate))
+            got = np.isfinite(run.dhat[before, 0])
+            assert got.mean() > 0.9, "the collector has the first observer's estimates"
+            np.testing.assert_allclose(run.dhat[before][got], replay(0, before.stop)[got], rtol=0, atol=1e-9)
+            assert np.abs(run.dhat[tail]).max() > 0.05  # an estimate, not two zeros
     # The loop is whole again: over the last second theta holds the command. For the controller
     # this is the rejoin's evidence: flying again it takes theta to its new 5 deg, frozen it stays
     # at 3.27 deg, and 0.5 deg is well inside half that 1.73 deg gap. For the others their own
@@ -269,7 +276,7 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, name):
     # varies with the machine's load: 0.03-0.13 deg measured here, 0.26 deg once in a loaded CI
     # run (indi_observer, the injector's case); offline at 200 Hz, hybrid 0.057 deg.
     theta_err = np.degrees(np.abs(run.x[-last_s:, 2] - np.radians(theta_c)).max())
-    print(f"{name}: |theta - theta_c| over the last second <= {theta_err:.3f} deg")
+    print(f"{'+'.join(names)}: |theta - theta_c| over the last second <= {theta_err:.3f} deg")
     assert theta_err < 0.5
 
 
