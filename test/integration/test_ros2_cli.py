@@ -1,8 +1,9 @@
 """The real ``ros2`` CLI against a flight's nodes (started with ``ros2 run`` from a colcon install),
 and ``hfv-param`` beside it: the same answers. Skipped only where the ros2 CLI is absent.
 
-The flight is realtime at a tenth of real time (``realtime.speed``), long enough to be flying
-through every test of the module; ``--no-daemon`` everywhere, so that no ros2 daemon outlives
+The flight is realtime at a fiftieth of real time (``realtime.speed``: 20 steps a second, four
+node processes that would otherwise keep half a core busy for the module's minute), long enough
+to be flying through every test of the module; ``--no-daemon`` everywhere, so that no ros2 daemon outlives
 the tests.
 """
 from __future__ import annotations
@@ -19,6 +20,9 @@ import yaml
 
 from workspace import need_ros2
 
+# the module's tests share one flight (``flight``): under pytest-xdist they run on one worker
+pytestmark = pytest.mark.xdist_group("ros2_cli")
+
 NODES = ("plant", "disturbance_injector", "observer", "controller")
 HFV_PARAM = Path(sys.executable).parent / "hfv-param"
 
@@ -31,7 +35,7 @@ def flight(workspace, tmp_path_factory, module_ros_domain):
     procs = []
     for name in NODES:
         cmd = ["ros2", "run", "hfv_control", name, "--ros-args", "--params-file",
-               str(workspace.config / "paper_harsh.yaml"), "-p", "mode:=realtime", "-p", "realtime.speed:=0.1",
+               str(workspace.config / "paper_harsh.yaml"), "-p", "mode:=realtime", "-p", "realtime.speed:=0.02",
                "-p", "duration_s:=600.0"]
         procs.append(workspace.start(*cmd, log=logs / f"{name}.log", ROS_DOMAIN_ID=domain))
     deadline = time.monotonic() + 120

@@ -52,7 +52,8 @@ def score(capsys):
     return run
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# 20 cut points, drawn afresh each run (each reads a cut copy of the 2 s flight: ~0.5 s), and the three below
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(keep=st.integers(0, MCAP.stat().st_size))
 @example(keep=0).via("an empty file")
 @example(keep=30).via("inside the header record")
