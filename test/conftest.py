@@ -14,6 +14,7 @@ machine only), and the ROS domains the tests use:
 """
 import inspect
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -23,6 +24,12 @@ from hfv_ros import environment
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # whatever the shell says: tests stay on loopback
 environment.configure()
+# A session started with SIGINT ignored (a background job of a shell without job control: `make
+# test &` in a script) hands that to every process it starts (ignored signals stay ignored across
+# exec), and a `ros2 launch` started so may never answer the Ctrl-C its test sends: twice here it
+# printed nothing (not even launch's "user interrupted") until it was killed 30 s later.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 #: The user's ROS_DOMAIN_ID, if any: not one this session set for itself (pytest-xdist's workers
 #: inherit the controller's environment, HFV_TEST_DOMAIN says it was the session's)
 _USER_DOMAIN = None if os.environ.get("HFV_TEST_DOMAIN") else (os.environ.get("ROS_DOMAIN_ID") or None)
