@@ -27,18 +27,25 @@ demo: export ROS_DOMAIN_ID ?= 42
 demo: $(STAMP)
 	$(BIN)/hfv-demo
 
-# Everything (what CI runs), one test at a time: the realtime flights and the multi-process runs
-# need the machine's two cores to themselves (two pytest-xdist workers made them miss their rate
-# and starve each other's readers, for no shorter run). pytest's exit 5 (no test collected) is a
-# failure here, not a pass.
+# Everything (what CI runs), in two parts. First every test but the realtime flights, on JOBS
+# pytest-xdist workers (3 unless you set it; 2 cores here): much of a ROS test's time is spent
+# waiting (node processes starting and discovering each other, timeouts), which another worker's
+# test fills; tests that share a module's flight stay on one worker (xdist_group). Then the
+# realtime flights, one at a time with the machine to themselves: a busy neighbour makes them miss
+# their rate. `make test JOBS=0` runs the first part in pytest's own process. pytest's exit 5 (no
+# test collected) is a failure here, not a pass.
+JOBS ?= 3
+PYTEST_PART = rc=$$?; if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests ($(1))" >&2; rc=1; fi
 test: $(STAMP)
 	$(BIN)/python -m hfv_control.tools.warm
-	$(BIN)/python -m pytest -q; rc=$$?; \
-	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
+	status=0; \
+	$(BIN)/python -m pytest -q -n $(JOBS) --dist loadgroup -m "not realtime"; $(call PYTEST_PART,not realtime); status=$$rc; \
+	$(BIN)/python -m pytest -q -m realtime; $(call PYTEST_PART,realtime); [ $$rc -eq 0 ] || status=$$rc; \
+	exit $$status
 
-# The pure core alone (test/unit), never importing rclpy: seconds, for a change to the maths.
+# The pure core alone (test/unit), never importing rclpy, on JOBS workers: for a change to the maths.
 test-fast: $(STAMP)
-	HFV_TEST_TIER=fast $(BIN)/python -m pytest -q -p no:launch_testing -p no:launch_ros -p no:launch_pytest test/unit
+	HFV_TEST_TIER=fast $(BIN)/python -m pytest -q -n $(JOBS) -p no:launch_testing -p no:launch_ros -p no:launch_pytest test/unit
 
 soak: $(STAMP)
 	$(BIN)/python -m pytest -q -s -m soak --run-soak

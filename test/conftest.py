@@ -106,8 +106,10 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "ros: a ROS test (its own domain, rclpy): added from the test's fixtures")
     config.addinivalue_line("markers", "subprocess: runs the package's executables or tools: added from the test")
     config.addinivalue_line("markers", "slow: over ~15 s on an idle 2-core machine")
-    config.addinivalue_line("markers", "realtime: flies in real time; make test runs these alone, after the others"
-                                       " (a busy neighbour would make them miss their rate)")
+    # pytest-xdist's own (make test runs with it); declared here too for a pytest without it
+    config.addinivalue_line("markers", "xdist_group(name): under pytest-xdist --dist loadgroup, on one worker")
+    config.addinivalue_line("markers", "realtime: flies in real time; make test runs these one at a time, after the"
+                                       " others (a busy neighbour would make them miss their rate)")
 
 
 def _runs_processes(item) -> bool:
@@ -129,7 +131,8 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.subprocess)
         if getattr(item, "originalname", None) in SLOW:
             item.add_marker(pytest.mark.slow)
-    # the realtime flights last, one after another, once the others' processes are gone
+    # the realtime flights last, one after another, once the others' processes are gone (make test
+    # runs them in a pytest of their own, after the others' workers)
     items[:] = [i for i in items if "realtime" not in i.keywords] + [i for i in items if "realtime" in i.keywords]
     if config.getoption("--run-soak"):
         return

@@ -18,6 +18,8 @@ from hfv_control.sim.offline import simulate
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 REFERENCE_BAG = REPO / "bags" / "reference" / "paper_harsh-hybrid-2s"
+# the tests of ``recorded``'s two flights: under pytest-xdist on one worker (they fly once)
+pytestmark = pytest.mark.xdist_group("bags")
 
 
 def short(duration=1.0, law="hybrid", **sets):

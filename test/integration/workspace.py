@@ -1,4 +1,5 @@
-"""A colcon workspace of the package, built once a session, and how to run its install space.
+"""A colcon workspace of the package, built once a session (once for all of pytest-xdist's
+workers), and how to run its install space.
 
 colcon-common-extensions and ros-jazzy-ament-package come from PyPI (pinned in requirements.txt);
 colcon runs with AMENT_PREFIX_PATH set to the venv, as on a machine without a ROS install. The
@@ -9,6 +10,7 @@ compiling anything. Not a test module.
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import shutil
 import subprocess
@@ -59,9 +61,27 @@ class Workspace:
 
 
 def build(tmp_path_factory) -> Workspace:
+    """The session's workspace. Under pytest-xdist its workers share one: the first to ask builds
+    it (a colcon build is some 10 s here), the others wait for it on a lock and use it."""
     if not COLCON.exists():
         pytest.skip(f"colcon is not installed in {VENV} (pip install -r requirements.txt)")
-    ws = tmp_path_factory.mktemp("colcon_ws")
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        ws = tmp_path_factory.mktemp("colcon_ws")
+        _build(ws)
+        return Workspace(ws, ws / "cache")
+    shared = tmp_path_factory.getbasetemp().parent  # the session's base, every worker's basetemp under it
+    ws = shared / "colcon_ws"
+    with open(shared / "colcon_ws.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (ws / "built").exists():
+            shutil.rmtree(ws, ignore_errors=True)  # a build that failed in another worker
+            ws.mkdir()
+            _build(ws)
+            (ws / "built").touch()
+    return Workspace(ws, ws / "cache")
+
+
+def _build(ws: Path) -> None:
     shutil.copytree(ROOT, ws / "src" / "hfv_control", ignore=IGNORE)
     cache = ws / "cache"
     (cache / "hfv_kernels").mkdir(parents=True)
@@ -75,7 +95,6 @@ def build(tmp_path_factory) -> Workspace:
                           cwd=ws, env=env, capture_output=True, text=True, timeout=600)
     took = time.monotonic() - t0
     assert proc.returncode == 0, f"colcon build failed ({took:.0f} s):\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}"
-    return Workspace(ws, cache)
 
 
 def need_ros2() -> None:

@@ -14,8 +14,10 @@ import pytest
 
 from hfv_kernels import K, aot, step
 
-pytestmark = pytest.mark.skipif(aot.jit_asked_for(),
-                                reason="HFV_KERNELS=jit or NUMBA_DISABLE_JIT=1: no AOT build in use")
+pytestmark = [pytest.mark.skipif(aot.jit_asked_for(),
+                                 reason="HFV_KERNELS=jit or NUMBA_DISABLE_JIT=1: no AOT build in use"),
+              # ``calls`` flies every law once for the module: under pytest-xdist, on one worker
+              pytest.mark.xdist_group("aot")]
 
 
 def _bits(a):
