@@ -32,15 +32,17 @@ demo: $(STAMP)
 # waiting (node processes starting and discovering each other, timeouts), which another worker's
 # test fills; tests that share a module's flight stay on one worker (xdist_group). Then the
 # realtime flights, one at a time with the machine to themselves: a busy neighbour makes them miss
-# their rate. `make test JOBS=0` runs the first part in pytest's own process. pytest's exit 5 (no
-# test collected) is a failure here, not a pass.
+# their rate. `make test JOBS=0` runs the first part in pytest's own process.
 JOBS ?= 3
-PYTEST_PART = rc=$$?; if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests ($(1))" >&2; rc=1; fi
+# `pytest ARGS`, shown as it runs; pytest's exit 5 (no test collected) becomes 1. Leaves rc.
+PYTEST = echo '$(BIN)/python -m pytest $(1)'; $(BIN)/python -m pytest $(1); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo 'make test: pytest $(1): no test collected' >&2; rc=1; fi
 test: $(STAMP)
 	$(BIN)/python -m hfv_control.tools.warm
-	status=0; \
-	$(BIN)/python -m pytest -q -n $(JOBS) --dist loadgroup -m "not realtime"; $(call PYTEST_PART,not realtime); status=$$rc; \
-	$(BIN)/python -m pytest -q -m realtime; $(call PYTEST_PART,realtime); [ $$rc -eq 0 ] || status=$$rc; \
+	@echo "make test, part 1 of 2: every test but the realtime flights, on $(JOBS) pytest-xdist workers"; \
+	$(call PYTEST,-q -n $(JOBS) --dist loadgroup -m "not realtime"); status=$$rc; \
+	echo "make test, part 2 of 2: the realtime flights, one at a time"; \
+	$(call PYTEST,-q -m realtime); [ $$rc -eq 0 ] || status=$$rc; \
 	exit $$status
 
 # The pure core alone (test/unit), never importing rclpy, on JOBS workers: for a change to the maths.
