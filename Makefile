@@ -45,9 +45,11 @@ test: $(STAMP)
 	$(call PYTEST,-q -m realtime); [ $$rc -eq 0 ] || status=$$rc; \
 	exit $$status
 
-# The pure core alone (test/unit), never importing rclpy, on JOBS workers: for a change to the maths.
+# The pure core alone (test/unit), never importing rclpy: for a change to the maths. FAST_JOBS
+# workers, one a core: these tests wait for nothing (61 s on two, 65 s on three, 103 s in one here).
+FAST_JOBS ?= 2
 test-fast: $(STAMP)
-	HFV_TEST_TIER=fast $(BIN)/python -m pytest -q -n $(JOBS) -p no:launch_testing -p no:launch_ros -p no:launch_pytest test/unit
+	HFV_TEST_TIER=fast $(BIN)/python -m pytest -q -n $(FAST_JOBS) -p no:launch_testing -p no:launch_ros -p no:launch_pytest test/unit
 
 soak: $(STAMP)
 	$(BIN)/python -m pytest -q -s -m soak --run-soak
