@@ -127,7 +127,8 @@ def test_a_restarted_node_rejoins_a_realtime_run(tmp_path, ros_domain, names):
 
     The observer and the injector are killed and restarted together, in one flight (each has its
     own checks below, and neither's depends on the other: the observer's estimate is replayed from
-    the flight's own record); the controller, which flies another airframe, in one of its own.
+    the flight's own record); the controller, which flies without the disturbance and is restarted
+    with a new command, in one of its own.
 
     The default airframe is statically unstable (short-period pole +5.2 /s, time
     constant 0.19 s): with the elevator frozen for the 1-4 s a Python node takes
@@ -317,7 +318,8 @@ def test_the_shared_memory_a_killed_node_leaves_is_cleaned(ros_domain):
         child.kill()
         child.wait(timeout=10)
     if not all(f.exists() for f in files):
-        pytest.skip("another session's clean-up took the segment first")  # SIGKILL itself leaves it
+        # SIGKILL itself leaves it
+        pytest.skip("another session's (or pytest-xdist worker's) clean-up took the segment first")
     removed = environment.clean_shared_memory()
     assert removed is not None and removed >= 1
     assert not any(f.exists() for f in files)
