@@ -176,6 +176,10 @@ def test_the_realtime_tuning_session_runs_as_written(tmp_path, ros_domain):
     assert r.returncode == (1 if "realtime_missed" in out else 0), out[-3000:]
 
 
+# realtime: hfv-replay --rate 1 plays at the recorded pace, and the recipe's fixed 'sleep 5' must
+# cover the observer's and the recorder's start-up: beside two other workers' tests they were not
+# up in time once (the replayed bag held no estimate: max |dhat - recorded| nan)
+@pytest.mark.realtime
 def test_the_replay_recipe_runs_as_written_and_the_estimate_is_the_recorded_one(tmp_path, ros_domain):
     r = run_recipe(recipe("A worked example (tested as written"), tmp_path, timeout=240)
     m = re.search(r"max \|dhat - recorded\|: (\S+)", r.stdout)
