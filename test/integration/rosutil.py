@@ -124,12 +124,21 @@ class DiagnosticsListener(Node):
             self.status[node] = st
             self.values[node] = {kv.key: kv.value for kv in st.values}
 
-    def wait_for(self, executor, node: str, key: str, timeout_s: float = 5.0, publish=None) -> str:
-        """The value of ``key`` in ``node``'s status; ``publish()`` asks for a fresh one."""
+    def wait_for(self, executor, node: str, key: str, timeout_s: float = 5.0, publish=None,
+                 expect: str | None = None) -> str:
+        """The value of ``key`` in ``node``'s status; ``publish()`` asks for a fresh one. With
+        ``expect`` (a counter's value), the value once it is that, else the last one seen within
+        ``timeout_s``: a periodic status published before the fresh one can still be on its way,
+        and came first once beside two other workers' tests (rejected_states 1 where 2 was due)."""
         if publish is not None:
             publish()
         spin_until(executor, lambda: key in self.values.get(node, {}), timeout_s,
                    f"/diagnostics of {node} with {key}")
+        if expect is not None:
+            try:
+                spin_until(executor, lambda: self.values[node][key] == expect, timeout_s)
+            except AssertionError:
+                pass  # the caller's assert names the value seen
         return self.values[node][key]
 
 

@@ -93,7 +93,7 @@ def test_controller_holds_the_last_good_command_on_a_nan_state(ros_context):
         assert len(u) == 1 and math.isfinite(u[0])
     assert u1 == u0 and u2 == u0, "the last good command is held"
     assert u3 != u0, "a good state with a bad estimate still steps (the last good estimate is held)"
-    values = diag.wait_for(ex, "controller", "rejected_states", publish=ctrl.diag.publish)
+    values = diag.wait_for(ex, "controller", "rejected_states", publish=ctrl.diag.publish, expect="2")
     assert values == "2"
     assert diag.values["controller"]["rejected_estimates"] == "1"
     st = diag.status["controller"]
@@ -167,7 +167,7 @@ def test_plant_rejects_a_non_finite_command_and_holds_the_last_good_one(ros_cont
         expected = stepper.step(x_k, np.array([applied[k]]), np.array([d]))[0]
         assert np.all(np.isfinite(feeder.states[(k + 1) * h]))
         assert np.array_equal(np.array(feeder.states[(k + 1) * h]), expected), f"step {k}"
-    assert diag.wait_for(ex, "plant", "rejected_commands", publish=plant.diag.publish) == "2"
+    assert diag.wait_for(ex, "plant", "rejected_commands", publish=plant.diag.publish, expect="2") == "2"
     assert "holding the last good one" in diag.status["plant"].message
 
 

@@ -59,7 +59,7 @@ def test_plant_survives_stale_duplicated_future_empty_and_absurd_commands(ros_co
     feeder.pub_dist.publish(feeder.vec(4 * h, d))
     expect(4, -0.01)
     assert all(math.isfinite(v) for s in feeder.states.values() for v in s)
-    assert diag.wait_for(ex, "plant", "rejected_commands", publish=plant.diag.publish) == "3"
+    assert diag.wait_for(ex, "plant", "rejected_commands", publish=plant.diag.publish, expect="3") == "3"
     assert diag.values["plant"]["stale_elevator_cmd"] == "1"
 
 
