@@ -108,15 +108,15 @@ class Client:
         for good after the answer was printed (an rclpy/Fast DDS teardown hang, in one of some ten
         full test runs). Past it, faulthandler's watchdog (a thread that needs no GIL) prints every
         thread's stack, where it hung, and ends the process, status 1."""
-        import faulthandler
+        from hfv_ros import signals
         sys.stdout.flush()
-        faulthandler.dump_traceback_later(within_s, exit=True)
+        signals.exit_if_stuck(within_s)  # the node executables' teardown bound, shared
         try:
             self.executor.shutdown()
             self.node.destroy_node()
             self.rclpy.try_shutdown(context=self.context)
         finally:
-            faulthandler.cancel_dump_traceback_later()
+            signals.cancel_exit_if_stuck()
 
     def nodes(self, hidden: bool = False) -> list[str]:
         names = [(ns.rstrip("/") + "/" + n) for n, ns in self.node.get_node_names_and_namespaces()]
