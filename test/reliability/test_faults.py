@@ -321,5 +321,8 @@ def test_the_shared_memory_a_killed_node_leaves_is_cleaned(ros_domain):
         # SIGKILL itself leaves it
         pytest.skip("another session's (or pytest-xdist worker's) clean-up took the segment first")
     removed = environment.clean_shared_memory()
+    if removed == 0 and not any(f.exists() for f in files):
+        # the same race, between the check above and this clean-up: seen once with three workers
+        pytest.skip("another session's (or pytest-xdist worker's) clean-up took the segment first")
     assert removed is not None and removed >= 1
     assert not any(f.exists() for f in files)
